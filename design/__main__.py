@@ -1,0 +1,82 @@
+"""Command line of the design core: ``python -m design {verify,delta0,fit}``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from design import params as params_mod
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that answers bad arguments with one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m design", description=__doc__)
+    p.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    v = sub.add_parser("verify", help="print the relative-degree certificate")
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    d = sub.add_parser("delta0", help="delta(0) of the predefined-time nominal control")
+    d.add_argument("--tf", type=float, required=True, help="predefined convergence time t_F [s]")
+    d.add_argument("--x0", type=float, nargs=3, required=True, metavar=("SIGMA", "DSIGMA", "DDSIGMA"),
+                   help="x_s(0) = [sigma, sigma', sigma''] [m, m/s, m/s^2]")
+    d.add_argument("--json", action="store_true", help="print one JSON object")
+    f = sub.add_parser("fit", help="identify the flow polynomials and write them into the parameter file")
+    f.add_argument("--plot", type=Path, default=Path("report/valve_fit.png"), help="PNG of the fit")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return _run(args)
+    except ValueError as exc:
+        sys.stderr.write(f"python -m design {args.cmd}: error: {exc}\n")
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.cmd == "delta0":
+        from design import nominal
+
+        p = params_mod.load(args.params, require_fit=False)
+        c = nominal.chain(3, np.diag(p.controller.Q_diag))
+        d0 = nominal.delta0(c, args.tf, np.array(args.x0))
+        if args.json:
+            print(json.dumps({"delta0": d0.tolist(), "tf": args.tf, "x0": list(args.x0)}))
+        else:
+            print(f"t_F = {args.tf:g} s, x_s(0) = {list(args.x0)}")
+            print("delta(0) = [" + ", ".join(f"{v:.4f}" for v in d0) + "]  [m, m/s, m/s^2]")
+        return 0
+    if args.cmd == "fit":
+        from design import valve
+
+        p = params_mod.load(args.params, require_fit=False)
+        result = valve.fit(p)
+        valve.write_fit(args.params, result.fit)
+        valve.plot_fit(result, args.plot)
+        print(valve.fit_block(result.fit))
+        print(f"wrote the fit into {args.params} and the plot to {args.plot}")
+        return 0
+    from design import certificate
+
+    cert = certificate.certify(params_mod.load(args.params))
+    if args.json:
+        print(json.dumps(cert.as_json()))
+    else:
+        print(certificate.format_certificate(cert))
+    return 0 if cert.relative_degree == 3 and cert.lg_h_zero and cert.lg_lfh_zero else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

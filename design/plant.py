@@ -1,0 +1,105 @@
+"""Symbolic model of the electropneumatic actuator, paper eq. (1).
+
+State :math:`x = [p_N, p_P, v, y]` (the paper's order), input u [V],
+disturbance :math:`F_{ext}` [N]:
+
+.. math::
+
+    \\dot x = f(x) + g(x, \\operatorname{sign} u)\\, u + d(x) F_{ext}, \\qquad h(x) = y
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from design.params import Params, fit_of
+from design.valve import bench_flow, polyval
+
+STATE_NAMES = ("p_N", "p_P", "v", "y")
+STATE_UNITS = ("Pa", "Pa", "m/s", "m")
+
+
+@dataclass(frozen=True)
+class ControlAffine:
+    """A control-affine SISO system with a disturbance direction.
+
+    ``g`` may depend on the symbol ``su`` (sign of u, +1 or -1): the valve's
+    flow gain differs between filling and exhausting.
+    """
+
+    x: ca.SX
+    su: ca.SX
+    f: ca.SX
+    g: ca.SX
+    d: ca.SX
+    h: ca.SX
+
+
+def psi_of_sign(params: Params, p: ca.SX, s: ca.SX) -> ca.SX:
+    """psi(p, s) for s in {+1, -1}: the polynomial of the port that ``s`` opens."""
+    fit = fit_of(params)
+    return 0.5 * (1 + s) * polyval(fit.psi_pos, p) + 0.5 * (1 - s) * polyval(fit.psi_neg, p)
+
+
+def volumes(params: Params, y: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Chamber volumes V_P(y), V_N(y) [m^3]."""
+    pl = params.plant
+    return pl.V0 + pl.S * y, pl.V0 - pl.S * y
+
+
+def actuator(params: Params) -> ControlAffine:
+    """The actuator of eq. (1) with the fitted flow polynomials, as CasADi SX."""
+    pl = params.plant
+    fit = fit_of(params)
+    x = ca.SX.sym("x", 4)
+    su = ca.SX.sym("su")
+    p_N, p_P, v, y = x[0], x[1], x[2], x[3]
+    V_P, V_N = volumes(params, y)
+    krT = pl.k * pl.r * pl.T
+    f = ca.vertcat(
+        krT / V_N * (polyval(fit.phi, p_N) + pl.S / (pl.r * pl.T) * p_N * v),
+        krT / V_P * (polyval(fit.phi, p_P) - pl.S / (pl.r * pl.T) * p_P * v),
+        (pl.S * (p_P - p_N) - pl.b_v * v) / pl.M,
+        v,
+    )
+    # u_P = u, u_N = -u: chamber N sees the opposite sign.
+    g = ca.vertcat(-krT / V_N * psi_of_sign(params, p_N, -su), krT / V_P * psi_of_sign(params, p_P, su), 0, 0)
+    d = ca.vertcat(0, 0, -1.0 / pl.M, 0)
+    return ControlAffine(x=x, su=su, f=f, g=g, d=d, h=y)
+
+
+def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str) -> ca.SX:
+    """Right-hand side of the simulated bench, for valve ``"poly"`` or ``"iso"``.
+
+    ``"poly"`` uses the controller's own polynomials (matched plant); ``"iso"``
+    the ISO 6358 bench valve (mismatched). Outflow vanishes as a chamber
+    empties, so no truth plant produces a pressure below zero.
+    """
+    if valve not in ("poly", "iso"):
+        raise ValueError(f"valve = {valve!r}: allowed values are ['poly', 'iso']")
+    pl, dom, vp = params.plant, params.domain, params.valve
+    fit = fit_of(params)
+    p_N, p_P, v, y = x[0], x[1], x[2], x[3]
+    u = ca.fmin(ca.fmax(u, -dom.u_max), dom.u_max)
+
+    def flow(p: ca.SX, w: ca.SX) -> ca.SX:
+        if valve == "iso":
+            return bench_flow(vp, pl.T, dom.u_max, p, w)
+        # Polynomials are valid on [p_min, p_max] only; hold them outside and
+        # fade outflow to zero below exhaust pressure (a chamber cannot push
+        # gas out into the atmosphere once it is below it).
+        pc = ca.fmin(ca.fmax(p, dom.p_min), dom.p_max)
+        q = polyval(fit.phi, pc) + ca.if_else(w >= 0, polyval(fit.psi_pos, pc), polyval(fit.psi_neg, pc)) * w
+        fade = ca.fmin(1.0, ca.fmax(0.0, p / vp.p_a))
+        return ca.if_else(q < 0, q * fade, q)
+
+    V_P, V_N = volumes(params, y)
+    krT = pl.k * pl.r * pl.T
+    return ca.vertcat(
+        krT / V_N * (flow(p_N, -u) + pl.S / (pl.r * pl.T) * p_N * v),
+        krT / V_P * (flow(p_P, u) - pl.S / (pl.r * pl.T) * p_P * v),
+        (pl.S * (p_P - p_N) - pl.b_v * v - F_ext) / pl.M,
+        v,
+    )
