@@ -103,7 +103,7 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
         u_d = -z
     else:
         e = s - s_mem - v1  # s_ism
-        z = cp.K_ism * ca.if_else(e >= 0, 1.0, -1.0)
+        z = cp.K_ism * ca.sign(e)  # sign(0) = 0: no kick at t = 0, where s_ism(0) = 0
         u_d = -z
     u_tilde = u_n + u_d
 

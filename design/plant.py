@@ -70,36 +70,49 @@ def actuator(params: Params) -> ControlAffine:
     return ControlAffine(x=x, su=su, f=f, g=g, d=d, h=y)
 
 
-def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str) -> ca.SX:
+def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
+              spread: dict[str, ca.SX | float] | None = None) -> ca.SX:
     """Right-hand side of the simulated bench, for valve ``"poly"`` or ``"iso"``.
 
     ``"poly"`` uses the controller's own polynomials (matched plant); ``"iso"``
     the ISO 6358 bench valve (mismatched). Outflow vanishes as a chamber
     empties, so no truth plant produces a pressure below zero.
+
+    ``spread`` overrides truth parameters for robustness studies (numbers or
+    symbols): any of ``M, b_v, V0, S, T`` in Table I units, and the factors
+    ``phi_scale``, ``psi_scale`` [1] on the leakage and on the opening flow.
     """
+    sp = dict(spread or {})
+    unknown = sorted(set(sp) - {"M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale"})
+    if unknown:
+        raise ValueError(f"spread[{unknown[0]!r}]: unknown; allowed are M, b_v, V0, S, T, phi_scale, psi_scale")
     if valve not in ("poly", "iso"):
         raise ValueError(f"valve = {valve!r}: allowed values are ['poly', 'iso']")
     pl, dom, vp = params.plant, params.domain, params.valve
+    M, b_v, V0, S, T = (sp.get(k, getattr(pl, k)) for k in ("M", "b_v", "V0", "S", "T"))
+    phi_scale, psi_scale = sp.get("phi_scale", 1.0), sp.get("psi_scale", 1.0)
     fit = fit_of(params)
     p_N, p_P, v, y = x[0], x[1], x[2], x[3]
     u = ca.fmin(ca.fmax(u, -dom.u_max), dom.u_max)
 
     def flow(p: ca.SX, w: ca.SX) -> ca.SX:
         if valve == "iso":
-            return bench_flow(vp, pl.T, dom.u_max, p, w)
+            leak = bench_flow(vp, pl.T, dom.u_max, p, 0 * w)
+            return phi_scale * leak + psi_scale * (bench_flow(vp, pl.T, dom.u_max, p, w) - leak)
         # Polynomials are valid on [p_min, p_max] only; hold them outside and
         # fade outflow to zero below exhaust pressure (a chamber cannot push
         # gas out into the atmosphere once it is below it).
         pc = ca.fmin(ca.fmax(p, dom.p_min), dom.p_max)
-        q = polyval(fit.phi, pc) + ca.if_else(w >= 0, polyval(fit.psi_pos, pc), polyval(fit.psi_neg, pc)) * w
+        gain = ca.if_else(w >= 0, polyval(fit.psi_pos, pc), polyval(fit.psi_neg, pc))
+        q = phi_scale * polyval(fit.phi, pc) + psi_scale * gain * w
         fade = ca.fmin(1.0, ca.fmax(0.0, p / vp.p_a))
         return ca.if_else(q < 0, q * fade, q)
 
-    V_P, V_N = volumes(params, y)
-    krT = pl.k * pl.r * pl.T
+    V_P, V_N = V0 + S * y, V0 - S * y
+    krT = pl.k * pl.r * T
     return ca.vertcat(
-        krT / V_N * (flow(p_N, -u) + pl.S / (pl.r * pl.T) * p_N * v),
-        krT / V_P * (flow(p_P, u) - pl.S / (pl.r * pl.T) * p_P * v),
-        (pl.S * (p_P - p_N) - pl.b_v * v - F_ext) / pl.M,
+        krT / V_N * (flow(p_N, -u) + S / (pl.r * T) * p_N * v),
+        krT / V_P * (flow(p_P, u) - S / (pl.r * T) * p_P * v),
+        (S * (p_P - p_N) - b_v * v - F_ext) / M,
         v,
     )
