@@ -29,10 +29,11 @@ MEAS_NAMES = ("p_N", "p_P", "v", "y", "a")
 MEAS_UNITS = ("Pa", "Pa", "m/s", "m", "m/s^2")
 REF_NAMES = ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
 REF_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
-STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F")
-STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s")
+STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F", "z_prev")
+STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3")
 # s_mem: observer prior of sigma'' (proposed) or sigma''(0) (reference [18]);
-# v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2).
+# v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2);
+# z_prev: the observer's estimate at the previous sample (unused by reference [18]).
 DIAG_NAMES = ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi", "u_tilde", "u_raw", "status")
 DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/V", "m/s^3", "m/s^3", "V", "1")
 
@@ -76,7 +77,7 @@ def _init(params: Params, c: nominal.Chain) -> ca.Function:
     tF = ca.fmin(ca.fmax(tF_in, cp.t_F_min), cp.t_F_max)
     xs0 = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
     d0 = nominal.delta0_sx(c, tF, xs0)
-    state = ca.vertcat(0.0, d0, xs0[2], 0.0, 0.0, tF)
+    state = ca.vertcat(0.0, d0, xs0[2], 0.0, 0.0, tF, 0.0)
     status = _bits((ca.logic_or(tF_in < cp.t_F_min, tF_in > cp.t_F_max), STATUS_TF_CLAMP))
     return ca.Function("init", [tF_in, meas, ref], [state, status], ["t_F", "meas", "ref"], ["state", "status"])
 
@@ -100,7 +101,10 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
     if kind == "proposed":
         corr = observer.correct(s, s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
         e, z = corr.e, corr.z
-        u_d = -z
+        # z_k is the disturbance averaged over the last sample; u_d acts over the next
+        # one. Extrapolating z linearly removes the one-sample lag Ts*Lambda', which the
+        # slow nominal loop (static gain 1 m per m/s^3) would turn into metres of error.
+        u_d = -(z + cp.z_extrapolation * (z - state[8]))
     else:
         e = s - s_mem - v1  # s_ism
         z = cp.K_ism * ca.sign(e)  # sign(0) = 0: no kick at t = 0, where s_ism(0) = 0
@@ -121,7 +125,8 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
         s_next, v1_next = s_mem, v1 + Ts * u_n
     delta_next = ca.if_else(active, ca.mtimes(ca.DM(E), delta), delta)  # delta is unstable: freeze after t_F
     t_next = ca.fmin(t + Ts, T_CLAMP)
-    state_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF)
+    z_next = z if kind == "proposed" else ca.SX(0)
+    state_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF, z_next)
     status = _bits(
         (ca.fabs(u_raw) > dom.u_max, STATUS_SATURATED),
         (Phi < cp.phi_floor, STATUS_PHI_FLOOR),

@@ -36,6 +36,9 @@ class Plant:
     S: float = _f("m^2", 0.0, lo_open=True)
     V0: float = _f("m^3", 0.0, lo_open=True)
     F_max: float = _f("N", 0.0, lo_open=True)
+    y_stop: float = _f("m", 0.0, lo_open=True)
+    k_stop: float = _f("N/m", 0.0)
+    c_stop: float = _f("N/(m/s)", 0.0)
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,7 @@ class Controller:
     k2: float = _f("m/s^4", 0.0, lo_open=True)
     rho: float = _f("m/s^4", 0.0)
     observer: str = field(metadata={"unit": "", "choices": ("implicit", "explicit")})
+    z_extrapolation: float = _f("samples", 0.0, 2.0)
     K_ism: float = _f("m/s^3", 0.0, lo_open=True)
     phi_floor: float = _f("(m/s^3)/V", 0.0, lo_open=True)
 
@@ -182,6 +186,9 @@ def _cross_checks(p: Params) -> None:
             f"plant.V0 = {pl.V0!r} m^3: must exceed plant.S * domain.y_max = {pl.S * d.y_max!r} m^3 "
             "so both chamber volumes stay positive over the stroke"
         )
+    if not d.y_max <= pl.y_stop < pl.V0 / pl.S:
+        raise ValueError(f"plant.y_stop = {pl.y_stop!r} m: allowed range is [domain.y_max, plant.V0 / plant.S) "
+                         f"= [{d.y_max:g}, {pl.V0 / pl.S:g})")
     if v.p_a >= v.p_s:
         raise ValueError(f"valve.p_a = {v.p_a!r} Pa: must be below valve.p_s = {v.p_s!r} Pa")
     if not c.t_F_min <= c.t_F <= c.t_F_max:

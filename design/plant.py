@@ -105,14 +105,18 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
         pc = ca.fmin(ca.fmax(p, dom.p_min), dom.p_max)
         gain = ca.if_else(w >= 0, polyval(fit.psi_pos, pc), polyval(fit.psi_neg, pc))
         q = phi_scale * polyval(fit.phi, pc) + psi_scale * gain * w
-        fade = ca.fmin(1.0, ca.fmax(0.0, p / vp.p_a))
-        return ca.if_else(q < 0, q * fade, q)
+        fade_out = ca.fmin(1.0, ca.fmax(0.0, p / vp.p_a))
+        fade_in = ca.fmin(1.0, ca.fmax(0.0, (1.05 * vp.p_s - p) / (0.05 * vp.p_s)))  # no inflow above supply
+        return ca.if_else(q < 0, q * fade_out, q * fade_in)
 
     V_P, V_N = V0 + S * y, V0 - S * y
     krT = pl.k * pl.r * T
+    # Mechanical end stops (spring-damper, acting only in contact) keep |y| near y_stop.
+    over = ca.fmax(0.0, y - pl.y_stop) - ca.fmax(0.0, -y - pl.y_stop)
+    F_stop = -pl.k_stop * over - pl.c_stop * v * ca.if_else(over != 0, 1.0, 0.0)
     return ca.vertcat(
         krT / V_N * (flow(p_N, -u) + S / (pl.r * T) * p_N * v),
         krT / V_P * (flow(p_P, u) - S / (pl.r * T) * p_P * v),
-        (S * (p_P - p_N) - b_v * v - F_ext) / M,
+        (S * (p_P - p_N) - b_v * v - F_ext + F_stop) / M,
         v,
     )

@@ -1,0 +1,251 @@
+"""Closed-loop simulation: a sampled controller driving the continuous truth plant.
+
+The plant is integrated between samples by CVODES (BDF, Newton), an
+error-controlled integrator suited to the stiff pressure dynamics, with
+``RTOL`` and ``ATOL`` below. The input is held over each sample (ZOH).
+Any controller with ``init(t_F, meas, ref)`` and ``step(meas, ref) -> (u, diag)``
+plugs in: the symbolic CasADi step here, or the compiled C step (harness.sil).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import brentq
+
+from design import control_law
+from design.params import Params
+from design.plant import truth_rhs
+
+# Integrator tolerances of the reference harness; closed-loop comparisons derive theirs from these.
+RTOL = 1e-10
+ATOL = 1e-12  # in SI units of each state; pressures (~1e5 Pa) are governed by RTOL
+
+
+class ControllerLike(Protocol):
+    def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> None: ...
+
+    def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]: ...
+
+
+class SymbolicController:
+    """The CasADi init/step Functions with the state kept in Python."""
+
+    def __init__(self, params: Params, kind: str = "proposed") -> None:
+        self.ctrl = control_law.build(params, kind)
+        self.kind = kind
+        self.state = np.zeros(len(control_law.STATE_NAMES))
+
+    def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> None:
+        state, _ = self.ctrl.init(t_F, meas, ref)
+        self.state = np.asarray(state).ravel()
+
+    def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
+        u, nxt, diag = self.ctrl.step(self.state, meas, ref)
+        self.state = np.asarray(nxt).ravel()
+        return float(u), np.asarray(diag).ravel()
+
+
+@dataclass(frozen=True)
+class Reference:
+    """y_ref(t) = offset + amp sin(omega t) [m]; amp = 0 with offset gives a constant."""
+
+    amp: float = 0.04
+    omega: float = 1.0
+    offset: float = 0.0
+
+    def __call__(self, t: float) -> np.ndarray:
+        a, w = self.amp, self.omega
+        s, c = np.sin(w * t), np.cos(w * t)
+        return np.array([self.offset + a * s, a * w * c, -a * w**2 * s, -a * w**3 * c])
+
+
+SINE = Reference(0.04, 1.0, 0.0)
+CONSTANT = Reference(0.0, 1.0, 0.04)
+
+
+@dataclass(frozen=True)
+class Force:
+    """F_ext(t) = amp sin(omega t) [N]."""
+
+    amp: float = 500.0
+    omega: float = 0.5
+
+    def sx(self, t: ca.SX) -> ca.SX:
+        return self.amp * ca.sin(self.omega * t)
+
+    def value(self, t: np.ndarray | float) -> np.ndarray:
+        return self.amp * np.sin(self.omega * np.asarray(t))
+
+    def rate(self, t: np.ndarray | float) -> np.ndarray:
+        return self.amp * self.omega * np.cos(self.omega * np.asarray(t))
+
+
+PAPER_FORCE = Force(500.0, 0.5)
+NO_FORCE = Force(0.0, 0.5)
+
+
+@dataclass
+class Sensors:
+    """Measurements from the plant state.
+
+    ``ideal``: exact p_N, p_P, v, y and the acceleration dv/dt at the sample.
+    Otherwise position noise ``y_noise`` [m, std] quantised to ``y_quant`` [m],
+    pressure noise ``p_noise`` [Pa, std], and v, a from a Levant differentiator
+    of order 2 with bound ``L`` [m/s^3] on |y'''| (spec section 8), integrated
+    with ``substeps`` Euler steps per sample.
+    """
+
+    ideal: bool = True
+    y_noise: float = 0.0
+    y_quant: float = 0.0
+    p_noise: float = 0.0
+    L: float = 2000.0
+    substeps: int = 20
+    seed: int = 0
+    z: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rng: np.random.Generator = field(init=False)
+
+    def __post_init__(self) -> None:
+        for name in ("y_noise", "y_quant", "p_noise"):
+            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
+                raise ValueError(f"Sensors.{name} = {getattr(self, name)!r}: allowed range is [0, inf)")
+        if not self.L > 0:
+            raise ValueError(f"Sensors.L = {self.L!r} m/s^3: allowed range is (0, inf)")
+        self.rng = np.random.default_rng(self.seed)
+
+    def reset(self, y0: float) -> None:
+        self.z = np.array([y0, 0.0, 0.0])
+        self.rng = np.random.default_rng(self.seed)
+
+    def measure(self, x: np.ndarray, accel: float, Ts: float) -> np.ndarray:
+        if self.ideal:
+            return np.array([x[0], x[1], x[2], x[3], accel])
+        y = x[3] + self.y_noise * self.rng.standard_normal()
+        if self.y_quant > 0:
+            y = self.y_quant * np.round(y / self.y_quant)
+        p = x[:2] + self.p_noise * self.rng.standard_normal(2)
+        self._differentiate(y, Ts)
+        return np.array([p[0], p[1], self.z[1], y, self.z[2]])
+
+    def _differentiate(self, y: float, Ts: float) -> None:
+        h = Ts / self.substeps
+        L = self.L
+        z = self.z
+        for _ in range(self.substeps):
+            e = z[0] - y
+            se = np.sign(e)
+            d0 = -2.0 * L ** (1 / 3) * abs(e) ** (2 / 3) * se + z[1]
+            d1 = -2.12 * L ** (2 / 3) * abs(e) ** (1 / 3) * se + z[2]
+            d2 = -1.1 * L * se
+            z = z + h * np.array([d0, d1, d2])
+        self.z = z
+
+
+@lru_cache(maxsize=16)
+def _plant(params: Params, valve: str, force: Force) -> tuple[ca.Function, ca.Function]:
+    x = ca.SX.sym("x", 4)
+    p = ca.SX.sym("p", 2)  # [u, t_k]
+    tau = ca.SX.sym("tau")
+    rhs = truth_rhs(params, x, p[0], force.sx(p[1] + tau), valve)
+    opts = {"reltol": RTOL, "abstol": ATOL, "max_num_steps": 100000}
+    integ = ca.integrator("plant", "cvodes", {"x": x, "p": p, "t": tau, "ode": rhs}, 0.0, params.controller.Ts, opts)
+    F = ca.SX.sym("F")
+    u = ca.SX.sym("u")
+    accel = ca.Function("accel", [x, u, F], [truth_rhs(params, x, u, F, valve)[2]])
+    return integ, accel
+
+
+def leak_equilibrium(params: Params, valve: str) -> float:
+    """Chamber pressure [Pa] at which the truth valve's flow at u = 0 vanishes."""
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("dp", [x], [truth_rhs(params, x, 0.0, 0.0, valve)[1]])
+    return float(brentq(lambda p: float(f([p, p, 0.0, 0.0])), 2e5, 6.99e5, xtol=1e-9))
+
+
+@dataclass(frozen=True)
+class Run:
+    """A closed-loop run, sampled at Ts. Units: SI; see ``control_law`` for names."""
+
+    t: np.ndarray  # s
+    x: np.ndarray  # (N, 4) plant state at the samples [Pa, Pa, m/s, m]
+    meas: np.ndarray  # (N, 5)
+    ref: np.ndarray  # (N, 4)
+    u: np.ndarray  # V
+    diag: np.ndarray  # (N, len(DIAG_NAMES))
+    F: np.ndarray  # N
+    Lambda: np.ndarray  # m/s^3, b_v F / M^2 - F' / M at the samples
+    t_F: float
+    label: str
+
+    def d(self, name: str) -> np.ndarray:
+        return self.diag[:, control_law.DIAG_NAMES.index(name)]
+
+
+def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration: float,
+             reference: Callable[[float], np.ndarray] = SINE, force: Force = PAPER_FORCE,
+             valve: str = "poly", sensors: Sensors | None = None, label: str = "",
+             progress: bool = False) -> Run:
+    """Run the closed loop from rest at the leak equilibrium for ``duration`` seconds."""
+    if not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration = {duration!r} s: allowed range is (0, inf)")
+    if not np.isfinite(t_F) or t_F <= 0:
+        raise ValueError(f"t_F = {t_F!r} s: allowed range is (0, inf)")
+    Ts = params.controller.Ts
+    n = int(round(duration / Ts))
+    integ, accel = _plant(params, valve, force)
+    sensors = sensors or Sensors()
+    p0 = leak_equilibrium(params, valve)
+    x = np.array([p0, p0, 0.0, 0.0])
+    sensors.reset(x[3])
+    rec_x, rec_m, rec_r, rec_u, rec_d = (np.zeros((n, k)) for k in (4, 5, 4, 1, len(control_law.DIAG_NAMES)))
+    it = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=label or "closed loop", unit="sample", mininterval=1.0)
+    for k in it:
+        t = k * Ts
+        a = float(accel(x, 0.0, force.value(t)))  # a does not depend on u
+        meas = sensors.measure(x, a, Ts)
+        ref = reference(t)
+        if k == 0:
+            controller.init(t_F, meas, ref)
+        u, diag = controller.step(meas, ref)
+        rec_x[k], rec_m[k], rec_r[k], rec_u[k], rec_d[k] = x, meas, ref, u, diag
+        x = np.asarray(integ(x0=x, p=[u, t])["xf"]).ravel()
+        if not np.all(np.isfinite(x)):
+            raise RuntimeError(f"{label}: plant state became non-finite at t = {t:.3f} s")
+    tt = np.arange(n) * Ts
+    pl = params.plant
+    Fv = force.value(tt)
+    Lam = pl.b_v * Fv / pl.M**2 - force.rate(tt) / pl.M
+    return Run(t=tt, x=rec_x, meas=rec_m, ref=rec_r, u=rec_u[:, 0], diag=rec_d, F=Fv, Lambda=Lam, t_F=t_F,
+               label=label)
+
+
+def metrics(run: Run, Ts: float) -> dict[str, float]:
+    """The paper-comparison figures of one run (SI units; sigma in m)."""
+    k_tf = min(int(round(run.t_F / Ts)), len(run.t) - 1)
+    xs_tf = np.array([run.d("sigma")[k_tf], run.d("dsigma")[k_tf], run.d("ddsigma")[k_tf]])
+    after = run.t > run.t_F
+    after_settle = run.t > run.t_F + 0.1
+    sigma = run.x[:, 3] - run.ref[:, 0]
+    sat = (run.diag[:, control_law.DIAG_NAMES.index("status")].astype(int) & control_law.STATUS_SATURATED) != 0
+    return {
+        "sigma_tF": float(abs(sigma[k_tf])),
+        "xs_tF_norm": float(np.linalg.norm(xs_tf)),
+        "max_sigma_after_tF": float(np.max(np.abs(sigma[after]))) if after.any() else float("nan"),
+        "max_sigma_after_tF_0.1": float(np.max(np.abs(sigma[after_settle]))) if after_settle.any() else float("nan"),
+        "rms_sigma_after_tF": float(np.sqrt(np.mean(sigma[after] ** 2))) if after.any() else float("nan"),
+        "total_variation_u": float(np.sum(np.abs(np.diff(run.u)))),
+        "energy_u2": float(np.sum(run.u**2) * Ts),
+        "time_saturated": float(np.sum(sat) * Ts),
+        "p_min": float(run.x[:, :2].min()),
+        "p_max": float(run.x[:, :2].max()),
+    }
