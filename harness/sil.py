@@ -1,0 +1,171 @@
+"""Software-in-the-loop: the compiled C controller through ctypes, and its symbolic twin.
+
+Both classes have the interface ``harness.simulate`` expects:
+``init(t_F, meas[5], ref[4])`` and ``step(meas, ref) -> (u, diag)`` with ``diag`` a
+numpy array in ``control_law.DIAG_NAMES`` order (status as a float in the last slot,
+as the CasADi Function returns it). ``step_full`` also gives a dict and the status
+word; ``x`` is the controller state vector.
+
+The C side is ``build/<cc>/libpneu3smc.so``, compiled from generated/ on first use
+(``codegen.build.ensure_built``). The ctypes mirrors of the structs are built from
+the same name tuples the generator uses, and their sizes from the header.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import re
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from codegen import build
+from codegen.generate import TARGETS
+from design import control_law
+from design import params as params_mod
+from design.params import Params
+
+PREFIX = {t.kind: t.prefix for t in TARGETS}
+DIAG_FIELDS = tuple(n for n in control_law.DIAG_NAMES if n != "status")
+
+
+def _check_kind(kind: str) -> str:
+    if kind not in PREFIX:
+        raise ValueError(f"kind = {kind!r}: allowed values are {sorted(PREFIX)}")
+    return PREFIX[kind]
+
+
+def _vector(name: str, v: np.ndarray | list[float], n: int) -> np.ndarray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected {n} numbers, got shape {np.shape(v)}")
+    return a
+
+
+def header_sizes(header: Path, prefix: str) -> dict[str, int]:
+    """The ``#define PREFIX_{NX,SZ_W,SZ_IW}`` values of a generated header."""
+    text = Path(header).read_text()
+    out = {}
+    for key in ("NX", "SZ_W", "SZ_IW"):
+        m = re.search(rf"^#define {prefix.upper()}_{key} (\d+)$", text, flags=re.M)
+        if m is None:
+            raise RuntimeError(f"{header}: no {prefix.upper()}_{key}; run `make codegen`")
+        out[key] = int(m.group(1))
+    return out
+
+
+def _struct(name: str, fields: list[tuple[str, type]]) -> type[ctypes.Structure]:
+    """A ctypes.Structure class mirroring a C struct with these fields, in order."""
+    return type(name, (ctypes.Structure,), {"_fields_": fields})
+
+
+class CApi:
+    """ctypes view of one prefix's API in a loaded library."""
+
+    def __init__(self, dll: ctypes.CDLL, header: Path, prefix: str) -> None:
+        sz = header_sizes(header, prefix)
+        if sz["NX"] != len(control_law.STATE_NAMES):
+            raise RuntimeError(f"{header}: {prefix.upper()}_NX = {sz['NX']} but design.control_law has "
+                               f"{len(control_law.STATE_NAMES)} states; generated/ is stale: run `make codegen`")
+        dbl = ctypes.c_double
+        self.Meas = _struct(f"{prefix}_meas", [(n, dbl) for n in control_law.MEAS_NAMES])
+        self.Ref = _struct(f"{prefix}_ref", [(n, dbl) for n in control_law.REF_NAMES])
+        self.State = _struct(f"{prefix}_state", [
+            ("x", dbl * sz["NX"]), ("w", dbl * sz["SZ_W"]), ("iw", ctypes.c_longlong * sz["SZ_IW"])])
+        self.Output = _struct(f"{prefix}_output", [("u", dbl), *((n, dbl) for n in DIAG_FIELDS),
+                                                   ("status", ctypes.c_uint32)])
+        self.init = getattr(dll, f"{prefix}_init")
+        self.init.argtypes = [ctypes.POINTER(self.State), dbl, ctypes.POINTER(self.Meas), ctypes.POINTER(self.Ref)]
+        self.init.restype = ctypes.c_uint32
+        self.step = getattr(dll, f"{prefix}_step")
+        self.step.argtypes = [ctypes.POINTER(self.State), ctypes.POINTER(self.Meas), ctypes.POINTER(self.Ref),
+                              ctypes.POINTER(self.Output)]
+        self.step.restype = ctypes.c_uint32
+
+
+@lru_cache(maxsize=8)
+def load(cc: str | None = None, path: Path | None = None) -> tuple[ctypes.CDLL, Path]:
+    """The shared library (built if stale) and its include directory."""
+    if path is None:
+        lib = build.ensure_built(cc)
+        return ctypes.CDLL(str(lib.shared)), lib.include
+    path = Path(path)
+    return ctypes.CDLL(str(path)), path.parent / "include"
+
+
+class CController:
+    """The compiled C controller ``kind`` ("proposed" or "ism") through ctypes."""
+
+    def __init__(self, kind: str = "proposed", *, cc: str | None = None, lib_path: Path | None = None) -> None:
+        self.kind = kind
+        self.prefix = _check_kind(kind)
+        dll, include = load(cc, lib_path)
+        self.api = CApi(dll, include / f"{self.prefix}.h", self.prefix)
+        self._state = self.api.State()
+        self._meas, self._ref, self._out = self.api.Meas(), self.api.Ref(), self.api.Output()
+        self._sp, self._mp, self._rp, self._op = (ctypes.byref(o) for o in (self._state, self._meas, self._ref,
+                                                                             self._out))
+
+    def _load_inputs(self, meas: np.ndarray, ref: np.ndarray) -> None:
+        m = _vector("meas", meas, len(control_law.MEAS_NAMES))
+        r = _vector("ref", ref, len(control_law.REF_NAMES))
+        for n, v in zip(control_law.MEAS_NAMES, m, strict=True):
+            setattr(self._meas, n, float(v))
+        for n, v in zip(control_law.REF_NAMES, r, strict=True):
+            setattr(self._ref, n, float(v))
+
+    def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
+        """Initialise from the first sample; returns the status word."""
+        self._load_inputs(meas, ref)
+        return int(self.api.init(self._sp, float(t_F), self._mp, self._rp))
+
+    def step_full(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, dict[str, float], int]:
+        """One sample: (u [V], diagnostics by name, status word)."""
+        self._load_inputs(meas, ref)
+        status = int(self.api.step(self._sp, self._mp, self._rp, self._op))
+        diag = {n: float(getattr(self._out, n)) for n in DIAG_FIELDS}
+        diag["status"] = float(self._out.status)
+        return float(self._out.u), diag, status
+
+    def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
+        """One sample: (u [V], diag in DIAG_NAMES order, status as float last)."""
+        u, diag, _ = self.step_full(meas, ref)
+        return u, np.array([diag[n] for n in control_law.DIAG_NAMES])
+
+    @property
+    def x(self) -> np.ndarray:
+        """The controller state vector (a copy), STATE_NAMES order."""
+        return np.array(self._state.x[:], dtype=float)
+
+
+class SymbolicController:
+    """The CasADi init/step Functions of ``kind``, with the state kept in Python."""
+
+    def __init__(self, kind: str = "proposed", *, params: Params | None = None) -> None:
+        _check_kind(kind)
+        self.kind = kind
+        self.ctrl = control_law.build(params if params is not None else params_mod.load(), kind)
+        self._x = np.zeros(len(control_law.STATE_NAMES))
+
+    def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
+        m = _vector("meas", meas, len(control_law.MEAS_NAMES))
+        r = _vector("ref", ref, len(control_law.REF_NAMES))
+        state, status = self.ctrl.init.call([float(t_F), m, r])
+        self._x = np.asarray(state, dtype=float).reshape(-1)
+        return int(float(status))
+
+    def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
+        m = _vector("meas", meas, len(control_law.MEAS_NAMES))
+        r = _vector("ref", ref, len(control_law.REF_NAMES))
+        u, nxt, diag = self.ctrl.step.call([self._x, m, r])
+        self._x = np.asarray(nxt, dtype=float).reshape(-1)
+        return float(u), np.asarray(diag, dtype=float).reshape(-1)
+
+    def step_full(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, dict[str, float], int]:
+        u, d = self.step(meas, ref)
+        return u, dict(zip(control_law.DIAG_NAMES, (float(v) for v in d), strict=True)), int(d[-1])
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._x.copy()
