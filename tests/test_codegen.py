@@ -1,0 +1,134 @@
+"""The generated C: fresh, reproducible, strict-clean with gcc and clang, exporting only the API."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codegen import build
+from codegen.__main__ import stale_diff
+from codegen.generate import GENERATED, ROOT, TARGETS, render, write_tree
+from design import control_law, params
+from harness.sil import SymbolicController
+
+EXAMPLE = ROOT / "examples" / "loop_1ms.c"
+# RTOL of the example replay: C and the CasADi VM run the same IEEE operations in the
+# same order, so they agree to the last bit; 1e-12 only leaves room for a libm ulp.
+RTOL = 1e-12
+# Symbols the toolchain itself puts in a shared library's dynamic table.
+TOOLCHAIN_SYMBOLS = {"_init", "_fini", "_edata", "_end", "__bss_start"}
+DIFF_LINES = 200  # of a stale generated/ shown in the failure
+
+
+@pytest.fixture(scope="module")
+def fresh() -> object:
+    return render(params.load())
+
+
+@pytest.fixture(scope="module", params=build.COMPILERS)
+def lib(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> build.Library:
+    """The library built from the committed generated/ with one compiler, into a tmp dir."""
+    cc = request.param
+    if cc not in build.available_compilers():
+        pytest.skip(f"{cc} not installed (CI installs gcc and clang with apt)")
+    return build.build_library(cc, GENERATED, tmp_path_factory.mktemp(f"build-{cc}"))
+
+
+def test_generated_is_up_to_date(fresh: object, tmp_path: Path) -> None:
+    write_tree(fresh.files, tmp_path / "generated")  # the same writer `make codegen` uses
+    on_disk = {p.name: p.read_bytes() for p in (tmp_path / "generated").iterdir()}
+    assert on_disk == fresh.files
+    diff = stale_diff(fresh, GENERATED).splitlines()
+    if diff:
+        more = f"\n... ({len(diff) - DIFF_LINES} more diff lines)" if len(diff) > DIFF_LINES else ""
+        pytest.fail("generated/ is stale: run `make codegen`\n" + "\n".join(diff[:DIFF_LINES]) + more
+                    + "\ngenerated/ is stale: run `make codegen`", pytrace=False)
+
+
+def test_generation_is_byte_reproducible(fresh: object) -> None:
+    again = render(params.load())
+    assert again.files == fresh.files
+
+
+def test_stale_tree_is_reported_with_a_diff(fresh: object, tmp_path: Path) -> None:
+    files = dict(fresh.files)
+    files["pt3sm.h"] = files["pt3sm.h"].replace(b"double y;", b"double yy;")
+    write_tree(files, tmp_path)
+    diff = stale_diff(fresh, tmp_path)
+    assert "--- generated/pt3sm.h (committed)" in diff and "+    double y;" in diff
+
+
+def test_parameters_are_baked_in(fresh: object) -> None:
+    p = params.load()
+    q = dataclasses.replace(p, controller=dataclasses.replace(p.controller, K_ism=1.25 * p.controller.K_ism))
+    other = render(q)
+    changed = {n for n in fresh.files if other.files[n] != fresh.files[n]}
+    # K_ism is used by the reference controller only; every file names the parameter digest.
+    assert fresh.files["ism3_kernel.inc"].split(b"*/", 1)[1] != other.files["ism3_kernel.inc"].split(b"*/", 1)[1]
+    assert fresh.files["pt3sm_kernel.inc"].split(b"*/", 1)[1] == other.files["pt3sm_kernel.inc"].split(b"*/", 1)[1]
+    assert "SUMMARY.txt" in changed
+    assert f"controller.K_ism = {q.controller.K_ism!r}" in " ".join(other.files["SUMMARY.txt"].decode().split())
+
+
+def test_every_file_has_the_do_not_modify_banner(fresh: object) -> None:
+    for name, data in fresh.files.items():
+        head = data.decode().splitlines()[:6]
+        text = "\n".join(head)
+        assert "Do NOT modify by hand" in head[0] + head[1], name
+        assert "design.control_law" in text and "CasADi 3.8.2" in text and "Ops:" in text, name
+
+
+def test_api_layout_is_the_documented_one(fresh: object) -> None:
+    # The stable C API of the issue: a change here breaks callers and needs a deliberate decision.
+    assert control_law.MEAS_NAMES == ("p_N", "p_P", "v", "y", "a")
+    assert control_law.REF_NAMES == ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
+    assert control_law.DIAG_NAMES == ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi",
+                                      "u_tilde", "u_raw", "status")
+    for t in TARGETS:
+        h = fresh.files[f"{t.prefix}.h"].decode()
+        assert f"uint32_t {t.prefix}_init({t.prefix}_state *state, double t_F, const {t.prefix}_meas *meas, " in h
+        assert f"uint32_t {t.prefix}_step({t.prefix}_state *state, const {t.prefix}_meas *meas, " in h
+        for name in dir(control_law):
+            if name.startswith("STATUS_"):
+                assert f"#define {t.prefix.upper()}_{name} " in h
+        assert "Pa" in h and "m/s^2" in h and "m/s^3" in h
+
+
+def test_strict_build_exports_only_the_api(lib: build.Library) -> None:
+    want = build.expected_symbols()
+    assert build.exported_symbols(lib.static) == want
+    assert build.exported_symbols(lib.shared) - TOOLCHAIN_SYMBOLS == want
+
+
+def test_example_runs_and_matches_the_symbolic_controller(lib: build.Library, tmp_path: Path) -> None:
+    exe = build.compile_program(lib.cc, EXAMPLE, tmp_path / "loop_1ms", lib)
+    steps = 300
+    out = subprocess.run([str(exe), str(steps), "1"], check=True, capture_output=True, text=True, timeout=30).stdout
+    rows = np.array([[float(v) for v in ln.split()] for ln in out.splitlines() if not ln.startswith("#")])
+    assert rows.shape == (steps, 15)  # k, t, meas[5], ref[4], then u and status of each controller
+    u_max = params.load().domain.u_max
+    assert np.all(np.isfinite(rows[:, [11, 13]])) and np.all(np.abs(rows[:, [11, 13]]) <= u_max)
+    for kind, col in (("proposed", 11), ("ism", 13)):
+        sym = SymbolicController(kind)
+        us, status = [], []
+        for k, row in enumerate(rows):
+            meas, ref = row[2:7], row[7:11]  # printed with %.17g: the exact doubles the C used
+            if k == 0:
+                sym.init(params.load().controller.t_F, meas, ref)
+            u, diag = sym.step(meas, ref)
+            us.append(u)
+            status.append(diag[-1])
+        np.testing.assert_allclose(rows[:, col], us, rtol=RTOL, atol=0, err_msg=kind)
+        np.testing.assert_array_equal(rows[:, col + 1], status, err_msg=kind)
+
+
+def test_both_libraries_link_into_one_program(lib: build.Library, tmp_path: Path) -> None:
+    # The example includes both headers and calls both APIs: any symbol clash fails this link.
+    nm = subprocess.run(["nm", str(build.compile_program(lib.cc, EXAMPLE, tmp_path / "ex", lib))],
+                        check=True, capture_output=True, text=True).stdout
+    for t in TARGETS:
+        assert f" T {t.prefix}_step" in nm
