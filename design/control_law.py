@@ -29,9 +29,9 @@ MEAS_NAMES = ("p_N", "p_P", "v", "y", "a")
 MEAS_UNITS = ("Pa", "Pa", "m/s", "m", "m/s^2")
 REF_NAMES = ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
 REF_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
-STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F", "z_prev")
-STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3")
-# s_mem: observer prior of sigma'' (proposed) or sigma''(0) (reference [18]);
+STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F", "z_prev", "y_ref_prev")
+STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3", "m")
+# s_mem: observer prior of the acceleration a (proposed) or sigma''(0) (reference [18]);
 # v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2);
 # z_prev: the observer's estimate at the previous sample (unused by reference [18]).
 DIAG_NAMES = ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi", "u_tilde", "u_raw", "status")
@@ -43,6 +43,15 @@ STATUS_PHI_FLOOR = 1 << 1   # Phi below controller.phi_floor: divided by the flo
 STATUS_NOMINAL_OFF = 1 << 2  # t > t_F: delta term switched off (information, not a fault)
 STATUS_TIME_CLAMP = 1 << 3  # time counter reached T_CLAMP and stopped
 STATUS_TF_CLAMP = 1 << 4    # init: t_F outside [t_F_min, t_F_max], clamped
+STATUS_MEAS_NONFINITE = 1 << 5  # a measurement is NaN or +/-Inf
+STATUS_PRESSURE_BAND = 1 << 6   # p_N or p_P outside [guard.p_lo, guard.p_hi] (includes <= 0)
+STATUS_STROKE = 1 << 7          # |y| > plant.y_stop: beyond the stroke (a chamber volume near or below 0)
+STATUS_MEAS_RANGE = 1 << 8      # |v| or |a| beyond guard.v_abs / guard.a_abs
+STATUS_REF_INVALID = 1 << 9     # a reference field is NaN/Inf or beyond guard's reference limits
+STATUS_REF_JUMP = 1 << 10       # y_ref moved more than guard.ref_jump from its prediction (law continues)
+STATUS_FALLBACK = 1 << 11       # output is the fallback 0 V; observer and delta held, time advances
+FAULT_MASK = (STATUS_MEAS_NONFINITE | STATUS_PRESSURE_BAND | STATUS_STROKE | STATUS_MEAS_RANGE
+              | STATUS_REF_INVALID)
 
 T_CLAMP = 1.0e6  # s: the time counter stops here, far beyond any t_F, before it loses precision
 
@@ -69,17 +78,75 @@ def _bits(*flags: tuple[ca.SX, int]) -> ca.SX:
     return total
 
 
-def _init(params: Params, c: nominal.Chain) -> ca.Function:
+def _finite(v: ca.SX, limit: float = 1.7e308) -> ca.SX:
+    # NaN fails every comparison, so this is false for NaN and +/-Inf; CasADi's
+    # generated C keeps it (it folds x == x, not fabs(x) <= limit).
+    return ca.fabs(v) <= limit
+
+
+def _all(conds: list[ca.SX]) -> ca.SX:
+    out = conds[0]
+    for c in conds[1:]:
+        out = ca.logic_and(out, c)
+    return out
+
+
+@dataclass(frozen=True)
+class Guard:
+    """Validated inputs: fault flags, and inputs replaced by safe values when bad."""
+
+    meas_ok: ca.SX
+    ref_ok: ca.SX
+    bits: ca.SX
+    meas: ca.SX
+    ref: ca.SX
+
+
+def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
+    """Check every measurement and reference field before the law uses it.
+
+    A bad field never reaches the arithmetic: the law runs on safe stand-ins
+    (rest at the nominal pressure) and the caller's output is replaced by the
+    fallback, so no NaN or Inf can enter the output or the state.
+    """
+    g, pl = params.guard, params.plant
+    nonfinite = ca.logic_not(_all([_finite(meas[i]) for i in range(len(MEAS_NAMES))]))
+    band = ca.logic_not(_all([ca.logic_and(meas[i] >= g.p_lo, meas[i] <= g.p_hi) for i in (0, 1)]))
+    stroke = ca.logic_not(ca.fabs(meas[3]) <= pl.y_stop)
+    rng = ca.logic_not(ca.logic_and(ca.fabs(meas[2]) <= g.v_abs, ca.fabs(meas[4]) <= g.a_abs))
+    limits = (g.y_ref_abs, g.dy_ref_abs, g.ddy_ref_abs, g.dddy_ref_abs)
+    ref_bad = ca.logic_not(_all([ca.fabs(ref[i]) <= limits[i] for i in range(len(REF_NAMES))]))
+    meas_ok = ca.logic_not(ca.logic_or(ca.logic_or(nonfinite, band), ca.logic_or(stroke, rng)))
+    ref_ok = ca.logic_not(ref_bad)
+    p_safe = 0.5 * (g.p_lo + g.p_hi)
+    safe_meas = ca.vertcat(p_safe, p_safe, 0.0, 0.0, 0.0)
+    safe_ref = ca.SX.zeros(len(REF_NAMES))
+    bits = _bits((nonfinite, STATUS_MEAS_NONFINITE), (ca.logic_and(band, ca.logic_not(nonfinite)), STATUS_PRESSURE_BAND),
+                 (ca.logic_and(stroke, ca.logic_not(nonfinite)), STATUS_STROKE),
+                 (ca.logic_and(rng, ca.logic_not(nonfinite)), STATUS_MEAS_RANGE), (ref_bad, STATUS_REF_INVALID))
+    ok = ca.logic_and(meas_ok, ref_ok)
+    return Guard(meas_ok=meas_ok, ref_ok=ref_ok, bits=bits,
+                 meas=ca.if_else(ok, meas, safe_meas), ref=ca.if_else(ok, ref, safe_ref))
+
+
+def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     cp = params.controller
     tF_in = ca.SX.sym("t_F")
-    meas = ca.SX.sym("meas", len(MEAS_NAMES))
-    ref = ca.SX.sym("ref", len(REF_NAMES))
-    tF = ca.fmin(ca.fmax(tF_in, cp.t_F_min), cp.t_F_max)
+    meas_in = ca.SX.sym("meas", len(MEAS_NAMES))
+    ref_in = ca.SX.sym("ref", len(REF_NAMES))
+    guard = validate(params, meas_in, ref_in)
+    meas, ref = guard.meas, guard.ref
+    tF_ok = _finite(tF_in)
+    tF = ca.if_else(tF_ok, ca.fmin(ca.fmax(tF_in, cp.t_F_min), cp.t_F_max), cp.t_F)
     xs0 = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
     d0 = nominal.delta0_sx(c, tF, xs0)
-    state = ca.vertcat(0.0, d0, xs0[2], 0.0, 0.0, tF, 0.0)
-    status = _bits((ca.logic_or(tF_in < cp.t_F_min, tF_in > cp.t_F_max), STATUS_TF_CLAMP))
-    return ca.Function("init", [tF_in, meas, ref], [state, status], ["t_F", "meas", "ref"], ["state", "status"])
+    # Observer prior of a(0) (proposed: e(0) = 0), or sigma''(0) for s_ism (reference [18]).
+    s0 = meas[4] if kind == "proposed" else xs0[2]
+    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0])
+    status = guard.bits + _bits(
+        (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
+        (ca.logic_not(ca.logic_and(guard.meas_ok, guard.ref_ok)), STATUS_FALLBACK))
+    return ca.Function("init", [tF_in, meas_in, ref_in], [state, status], ["t_F", "meas", "ref"], ["state", "status"])
 
 
 def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Function:
@@ -88,18 +155,24 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
     x_sym, su_sym = terms.model.x, terms.model.su
     Ts = cp.Ts
     state = ca.SX.sym("state", len(STATE_NAMES))
-    meas = ca.SX.sym("meas", len(MEAS_NAMES))
-    ref = ca.SX.sym("ref", len(REF_NAMES))
+    meas_in = ca.SX.sym("meas", len(MEAS_NAMES))
+    ref_in = ca.SX.sym("ref", len(REF_NAMES))
+    guard = validate(params, meas_in, ref_in)
+    meas, ref = guard.meas, guard.ref
+    ok = ca.logic_and(guard.meas_ok, guard.ref_ok)
     t, delta, s_mem, v1, tF = state[0], state[1:4], state[4], state[5], state[7]
     x = meas[0:4]
     xs = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
     s = xs[2]  # s = G x_s = sigma''
+    jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
 
     active = t < tF + 0.5 * Ts  # sample k is in [0, t_F] when k Ts <= t_F
     u_n = nominal.nominal_control(c, xs, delta, active)
 
     if kind == "proposed":
-        corr = observer.correct(s, s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
+        # The observer runs on the measured acceleration a (s = a - y_ref''), so a jump
+        # in the reference cannot masquerade as a disturbance.
+        corr = observer.correct(meas[4], s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
         e, z = corr.e, corr.z
         # z_k is the disturbance averaged over the last sample; u_d acts over the next
         # one. Extrapolating z linearly removes the one-sample lag Ts*Lambda', which the
@@ -120,21 +193,29 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
     u_tilde_applied = Phi * u + Psi  # what the model says the plant receives
 
     if kind == "proposed":
-        s_next, v1_next = observer.predict(corr, u_tilde_applied, cp.k2, Ts, cp.observer)
+        s_next, v1_next = observer.predict(corr, u_tilde_applied + ref[3], cp.k2, Ts, cp.observer)
     else:
         s_next, v1_next = s_mem, v1 + Ts * u_n
     delta_next = ca.if_else(active, ca.mtimes(ca.DM(E), delta), delta)  # delta is unstable: freeze after t_F
     t_next = ca.fmin(t + Ts, T_CLAMP)
     z_next = z if kind == "proposed" else ca.SX(0)
-    state_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF, z_next)
-    status = _bits(
-        (ca.fabs(u_raw) > dom.u_max, STATUS_SATURATED),
-        (Phi < cp.phi_floor, STATUS_PHI_FLOOR),
+    good_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF, z_next, ref[0])
+    # Fallback: 0 V centres both spools (only leakage flows), which holds the carriage
+    # instead of driving it on a stale voltage; observer and delta wait for good data.
+    held = ca.vertcat(t_next, delta_next, state[4:6], 0.0, tF, state[8:10])
+    state_next = ca.if_else(ok, good_next, held)
+    u_out = ca.if_else(ok, u, 0.0)
+    status = guard.bits + _bits(
+        (ca.logic_and(ok, ca.fabs(u_raw) > dom.u_max), STATUS_SATURATED),
+        (ca.logic_and(ok, Phi < cp.phi_floor), STATUS_PHI_FLOOR),
         (ca.logic_not(active), STATUS_NOMINAL_OFF),
         (t + Ts >= T_CLAMP, STATUS_TIME_CLAMP),
+        (jump, STATUS_REF_JUMP),
+        (ca.logic_not(ok), STATUS_FALLBACK),
     )
-    diag = ca.vertcat(xs, e, z, u_n, u_d, Phi, Psi, u_tilde, u_raw, status)
-    return ca.Function("step", [state, meas, ref], [u, state_next, diag],
+    diag = ca.if_else(ok, ca.vertcat(xs, e, z, u_n, u_d, Phi, Psi, u_tilde, u_raw), ca.SX.zeros(11))
+    diag = ca.vertcat(diag, status)
+    return ca.Function("step", [state, meas_in, ref_in], [u_out, state_next, diag],
                        ["state", "meas", "ref"], ["u", "state_next", "diag"])
 
 
@@ -145,4 +226,4 @@ def build(params: Params, kind: str = "proposed") -> Controller:
     cp = params.controller
     c = nominal.chain(3, np.diag(cp.Q_diag))
     E = nominal.delta_transition(c, cp.Ts)
-    return Controller(name=kind, init=_init(params, c), step=_step(params, c, E, kind), chain=c, E_delta=E)
+    return Controller(name=kind, init=_init(params, c, kind), step=_step(params, c, E, kind), chain=c, E_delta=E)

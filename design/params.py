@@ -84,6 +84,21 @@ class Controller:
 
 
 @dataclass(frozen=True)
+class Guard:
+    """Plausibility limits the embedded step checks before using an input."""
+
+    p_lo: float = _f("Pa", 0.0, lo_open=True)
+    p_hi: float = _f("Pa", 0.0, lo_open=True)
+    v_abs: float = _f("m/s", 0.0, lo_open=True)
+    a_abs: float = _f("m/s^2", 0.0, lo_open=True)
+    y_ref_abs: float = _f("m", 0.0, lo_open=True)
+    dy_ref_abs: float = _f("m/s", 0.0, lo_open=True)
+    ddy_ref_abs: float = _f("m/s^2", 0.0, lo_open=True)
+    dddy_ref_abs: float = _f("m/s^3", 0.0, lo_open=True)
+    ref_jump: float = _f("m", 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
 class Certificate:
     """Settings of the relative-degree certificate."""
 
@@ -126,6 +141,7 @@ class Params:
     domain: Domain
     valve: Valve
     controller: Controller
+    guard: Guard
     certificate: Certificate
     fit: Fit | None
     source: str = ""
@@ -189,6 +205,8 @@ def _cross_checks(p: Params) -> None:
     if not d.y_max <= pl.y_stop < pl.V0 / pl.S:
         raise ValueError(f"plant.y_stop = {pl.y_stop!r} m: allowed range is [domain.y_max, plant.V0 / plant.S) "
                          f"= [{d.y_max:g}, {pl.V0 / pl.S:g})")
+    if p.guard.p_lo >= p.guard.p_hi:
+        raise ValueError(f"guard.p_lo = {p.guard.p_lo!r} Pa: must be below guard.p_hi = {p.guard.p_hi!r} Pa")
     if v.p_a >= v.p_s:
         raise ValueError(f"valve.p_a = {v.p_a!r} Pa: must be below valve.p_s = {v.p_s!r} Pa")
     if not c.t_F_min <= c.t_F <= c.t_F_max:
@@ -208,7 +226,7 @@ def _cross_checks(p: Params) -> None:
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
     """Validate a parsed TOML document and build :class:`Params`."""
     sections = {"plant": Plant, "domain": Domain, "valve": Valve, "controller": Controller,
-                "certificate": Certificate}
+                "guard": Guard, "certificate": Certificate}
     unknown = sorted(set(data) - set(sections) - {"fit"})
     if unknown:
         raise ValueError(f"[{unknown[0]}]: unknown section; allowed are {sorted([*sections, 'fit'])}")
