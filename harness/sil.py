@@ -138,6 +138,12 @@ class CController:
         """The controller state vector (a copy), STATE_NAMES order."""
         return np.array(self._state.x[:], dtype=float)
 
+    @x.setter
+    def x(self, value: np.ndarray) -> None:
+        """Set the state directly (tests start from arbitrary states)."""
+        v = _vector("x", value, len(control_law.STATE_NAMES))
+        self._state.x[:] = [float(e) for e in v]
+
 
 class SymbolicController:
     """The CasADi init/step Functions of ``kind``, with the state kept in Python."""
@@ -169,3 +175,7 @@ class SymbolicController:
     @property
     def x(self) -> np.ndarray:
         return self._x.copy()
+
+    @x.setter
+    def x(self, value: np.ndarray) -> None:
+        self._x = _vector("x", value, len(control_law.STATE_NAMES)).copy()

@@ -1,0 +1,199 @@
+"""Lockstep SIL: the compiled C controllers (ctypes) against the CasADi Functions they came from."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codegen import build
+from codegen.__main__ import stale_diff
+from codegen.generate import GENERATED, TARGETS, render
+from design import control_law as cl
+from design import params
+from harness.sil import CController, SymbolicController
+
+# The C kernel and the CasADi SX virtual machine execute the same IEEE-754 operations in
+# the same order (no -ffast-math, no FMA contraction under -std=c99), so they agree to
+# the last bit; 1e-12 leaves room only for a one-ulp libm difference (sqrt/pow), far below
+# anything that would be a real discrepancy. Used for u, every diag entry and the state.
+RTOL = 1e-12
+
+P = params.load()
+CP, DOM = P.controller, P.domain
+KINDS = ("proposed", "ism")
+IDX = {n: i for i, n in enumerate(cl.STATE_NAMES)}
+STATUS = cl.DIAG_NAMES.index("status")
+
+
+def _bit(diag: np.ndarray, bit: int) -> bool:
+    return bool(int(diag[STATUS]) & bit)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def generated_is_fresh() -> None:
+    if stale_diff(render(P), GENERATED):
+        pytest.fail("generated/ is stale against design/: run `make codegen` (tests/test_codegen.py shows the diff)",
+                    pytrace=False)
+
+
+@pytest.fixture(params=build.COMPILERS)
+def cc(request: pytest.FixtureRequest) -> str:
+    if request.param not in build.available_compilers():
+        pytest.skip(f"{request.param} not installed (CI installs gcc and clang with apt)")
+    return str(request.param)
+
+
+@pytest.fixture(params=KINDS)
+def pair(request: pytest.FixtureRequest, cc: str) -> tuple[CController, SymbolicController]:
+    return CController(request.param, cc=cc), SymbolicController(request.param, params=P)
+
+
+def close(c: np.ndarray | float, s: np.ndarray | float, what: str) -> None:
+    np.testing.assert_allclose(c, s, rtol=RTOL, atol=0, err_msg=what)
+
+
+def lockstep(c: CController, s: SymbolicController, seq: Iterator[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """Step both on the same inputs, comparing u, diag and the next state at every sample."""
+    diags = []
+    for k, (meas, ref) in enumerate(seq):
+        uc, dc = c.step(meas, ref)
+        us, ds = s.step(meas, ref)
+        close(uc, us, f"u at sample {k}")
+        close(dc, ds, f"diag at sample {k} ({cl.DIAG_NAMES})")
+        close(c.x, s.x, f"state after sample {k} ({cl.STATE_NAMES})")
+        assert isinstance(uc, float) and dc.shape == (len(cl.DIAG_NAMES),)
+        diags.append(dc)
+    return diags
+
+
+def random_meas(rng: np.random.Generator) -> np.ndarray:
+    """A point of the operating domain: 1..7 bar, |y| < 72 mm, |v| < 1 m/s, |a| < 50 m/s^2."""
+    return np.array([rng.uniform(DOM.p_min, DOM.p_max), rng.uniform(DOM.p_min, DOM.p_max),
+                     rng.uniform(-DOM.v_max, DOM.v_max), rng.uniform(-DOM.y_max, DOM.y_max), rng.uniform(-50, 50)])
+
+
+def random_ref(rng: np.random.Generator) -> np.ndarray:
+    return np.array([rng.uniform(-0.06, 0.06), rng.uniform(-0.5, 0.5), rng.uniform(-5, 5), rng.uniform(-50, 50)])
+
+
+def sine_ref(t: float, amp: float = 0.04) -> np.ndarray:
+    return amp * np.array([np.sin(t), np.cos(t), -np.sin(t), -np.cos(t)])
+
+
+def test_init_matches_and_clamps_t_F(pair: tuple[CController, SymbolicController]) -> None:
+    c, s = pair
+    rng = np.random.default_rng(1)
+    clamped = 0
+    for t_F in [*rng.uniform(0.5 * CP.t_F_min, 1.5 * CP.t_F_max, 40), CP.t_F_min, CP.t_F_max, 0.0, -1.0]:
+        meas, ref = random_meas(rng), random_ref(rng)
+        st_c, st_s = c.init(t_F, meas, ref), s.init(t_F, meas, ref)
+        assert st_c == st_s
+        close(c.x, s.x, f"state after init(t_F = {t_F})")
+        out_of_range = not CP.t_F_min <= t_F <= CP.t_F_max
+        assert bool(st_c & cl.STATUS_TF_CLAMP) == out_of_range
+        clamped += out_of_range
+        assert CP.t_F_min <= c.x[IDX["t_F"]] <= CP.t_F_max
+    assert clamped >= 3
+
+
+def test_trajectory_across_t_F_with_both_signs_and_saturation(pair: tuple[CController, SymbolicController]) -> None:
+    c, s = pair
+    t_F = 0.05  # t_F_min: the nominal term switches off after 50 samples
+    Ts, n = CP.Ts, 250
+
+    def seq() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for k in range(n):
+            t = k * Ts
+            # A far start (60 mm error) saturates; the chamber pressures swing so u changes sign.
+            y = 0.06 * np.cos(20 * t)
+            meas = np.array([4e5 + 2.5e5 * np.sin(30 * t), 4e5 - 2.5e5 * np.sin(30 * t), -1.2 * np.sin(20 * t),
+                             y, -24 * np.cos(20 * t)])
+            yield meas, sine_ref(t)
+
+    first = next(seq())
+    assert c.init(t_F, *first) == s.init(t_F, *first)
+    diags = np.array(lockstep(c, s, seq()))
+    off = np.array([_bit(d, cl.STATUS_NOMINAL_OFF) for d in diags])
+    k_off = int(np.argmax(off))
+    assert not off[:k_off].any() and off[k_off:].all() and abs(k_off * Ts - t_F) <= 1.5 * Ts
+    u = np.array([d[cl.DIAG_NAMES.index("u_raw")] for d in diags])
+    assert (u > 0).any() and (u < 0).any(), "both signs of u"
+    assert any(_bit(d, cl.STATUS_SATURATED) for d in diags), "saturation"
+
+
+def test_random_states_and_domain_points(pair: tuple[CController, SymbolicController]) -> None:
+    c, s = pair
+    rng = np.random.default_rng(2)
+    spans = {"t": 3.0, "delta_1": 2.0, "delta_2": 2.0, "delta_3": 2.0, "s_mem": 50.0, "v1": 2000.0,
+             "u_prev": DOM.u_max, "z_prev": 2000.0}  # other (new) states: +-1
+    seen = {"u>0": 0, "u<0": 0, "saturated": 0, "nominal on": 0, "nominal off": 0}
+    for _ in range(150):
+        x = np.array([rng.uniform(-spans.get(n, 1.0), spans.get(n, 1.0)) for n in cl.STATE_NAMES])
+        x[IDX["t"]] = rng.uniform(0.0, 3.0)
+        x[IDX["t_F"]] = rng.uniform(CP.t_F_min, CP.t_F_max / 4)
+        c.x, s.x = x, x
+        for d in lockstep(c, s, ((random_meas(rng), random_ref(rng)) for _ in range(3))):
+            u = d[cl.DIAG_NAMES.index("u_raw")]
+            seen["u>0"] += u > 0
+            seen["u<0"] += u < 0
+            seen["saturated"] += _bit(d, cl.STATUS_SATURATED)
+            seen["nominal off"] += _bit(d, cl.STATUS_NOMINAL_OFF)
+            seen["nominal on"] += not _bit(d, cl.STATUS_NOMINAL_OFF)
+    assert all(v > 0 for v in seen.values()), seen
+
+
+def test_time_counter_clamp(pair: tuple[CController, SymbolicController]) -> None:
+    c, s = pair
+    rng = np.random.default_rng(3)
+    x = np.zeros(len(cl.STATE_NAMES))
+    x[IDX["t"]], x[IDX["t_F"]] = cl.T_CLAMP - 1.5 * CP.Ts, CP.t_F
+    c.x, s.x = x, x
+    diags = lockstep(c, s, ((random_meas(rng), random_ref(rng)) for _ in range(4)))
+    assert [_bit(d, cl.STATUS_TIME_CLAMP) for d in diags] == [False, True, True, True]
+    assert c.x[IDX["t"]] == cl.T_CLAMP
+
+
+def test_ctypes_mirrors_match_the_c_layout(cc: str, tmp_path: Path) -> None:
+    lib = build.ensure_built(cc)
+    lines, expect = ["#include <stddef.h>", "#include <stdio.h>"], []
+    for t in TARGETS:
+        api = CController(t.kind, cc=cc).api
+        lines.append(f'#include "{t.prefix}.h"')
+        for ctype, struct in (("meas", api.Meas), ("ref", api.Ref), ("state", api.State), ("output", api.Output)):
+            name = f"{t.prefix}_{ctype}"
+            expect.append(f"{name} {ctypes.sizeof(struct)}")
+            expect += [f"{name}.{f} {getattr(struct, f).offset}" for f, _ in struct._fields_]
+    body = [f'    printf("{e.split()[0]} %lu\\n", (unsigned long)' + (
+        f"offsetof({e.split()[0].split('.')[0]}, {e.split()[0].split('.')[1]}));" if "." in e.split()[0]
+        else f"sizeof({e.split()[0]}));") for e in expect]
+    src = tmp_path / "layout.c"
+    src.write_text("\n".join([*lines, "int main(void)", "{", *body, "    return 0;", "}", ""]))
+    exe = build.compile_program(cc, src, tmp_path / "layout", lib)
+    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")[:-1]
+    assert out == expect
+
+
+def test_interface_rejects_bad_shapes(cc: str) -> None:
+    for ctrl in (CController("proposed", cc=cc), SymbolicController("proposed", params=P)):
+        with pytest.raises(ValueError, match="meas: expected 5 numbers"):
+            ctrl.init(CP.t_F, np.zeros(4), np.zeros(4))
+    with pytest.raises(ValueError, match="allowed values"):
+        CController("pid", cc=cc)
+
+
+def test_closed_loop_c_matches_symbolic() -> None:
+    sim = pytest.importorskip("harness.simulate")
+    # Identical controller outputs give CVODES identical inputs; allow 10x the integrator
+    # tolerances (relative RTOL, absolute ATOL per SI state) for any reordering inside it.
+    rtol, atol = 10 * sim.RTOL, 10 * sim.ATOL
+    for kind in KINDS:
+        runs = [sim.simulate(P, ctrl, t_F=0.1, duration=0.25, label=kind)
+                for ctrl in (CController(kind), SymbolicController(kind, params=P))]
+        np.testing.assert_allclose(runs[0].x, runs[1].x, rtol=rtol, atol=atol, err_msg=kind)
+        np.testing.assert_allclose(runs[0].u, runs[1].u, rtol=rtol, atol=DOM.u_max * rtol, err_msg=kind)
+        np.testing.assert_allclose(runs[0].diag, runs[1].diag, rtol=rtol, atol=atol, err_msg=kind)
