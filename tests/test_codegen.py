@@ -132,3 +132,13 @@ def test_both_libraries_link_into_one_program(lib: build.Library, tmp_path: Path
                         check=True, capture_output=True, text=True).stdout
     for t in TARGETS:
         assert f" T {t.prefix}_step" in nm
+
+
+def test_cli_writes_the_tree_and_checks_it(fresh: object, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from codegen.__main__ import main
+
+    assert main(["--out", str(tmp_path / "gen")]) == 0
+    assert {p.name: p.read_bytes() for p in (tmp_path / "gen").iterdir()} == fresh.files
+    text = capsys.readouterr().out
+    for what in ("ops", "sz_w", "sizeof(pt3sm_state)", "controller.k1", "parameters baked in"):
+        assert what in text
