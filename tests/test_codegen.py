@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from codegen import build
-from codegen.__main__ import stale_diff
-from codegen.generate import GENERATED, ROOT, TARGETS, render, write_tree
+from codegen.__main__ import main, stale_diff
+from codegen.generate import GENERATED, ROOT, TARGETS, Generated, render, write_tree
 from design import control_law, params
 from harness.sil import SymbolicController
 
@@ -25,7 +25,7 @@ DIFF_LINES = 200  # of a stale generated/ shown in the failure
 
 
 @pytest.fixture(scope="module")
-def fresh() -> object:
+def fresh() -> Generated:
     return render(params.load())
 
 
@@ -38,7 +38,7 @@ def lib(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
     return build.build_library(cc, GENERATED, tmp_path_factory.mktemp(f"build-{cc}"))
 
 
-def test_generated_is_up_to_date(fresh: object, tmp_path: Path) -> None:
+def test_generated_is_up_to_date(fresh: Generated, tmp_path: Path) -> None:
     write_tree(fresh.files, tmp_path / "generated")  # the same writer `make codegen` uses
     on_disk = {p.name: p.read_bytes() for p in (tmp_path / "generated").iterdir()}
     assert on_disk == fresh.files
@@ -49,12 +49,12 @@ def test_generated_is_up_to_date(fresh: object, tmp_path: Path) -> None:
                     + "\ngenerated/ is stale: run `make codegen`", pytrace=False)
 
 
-def test_generation_is_byte_reproducible(fresh: object) -> None:
+def test_generation_is_byte_reproducible(fresh: Generated) -> None:
     again = render(params.load())
     assert again.files == fresh.files
 
 
-def test_stale_tree_is_reported_with_a_diff(fresh: object, tmp_path: Path) -> None:
+def test_stale_tree_is_reported_with_a_diff(fresh: Generated, tmp_path: Path) -> None:
     files = dict(fresh.files)
     files["pt3sm.h"] = files["pt3sm.h"].replace(b"double y;", b"double yy;")
     write_tree(files, tmp_path)
@@ -62,7 +62,7 @@ def test_stale_tree_is_reported_with_a_diff(fresh: object, tmp_path: Path) -> No
     assert "--- generated/pt3sm.h (committed)" in diff and "+    double y;" in diff
 
 
-def test_parameters_are_baked_in(fresh: object) -> None:
+def test_parameters_are_baked_in(fresh: Generated) -> None:
     p = params.load()
     q = dataclasses.replace(p, controller=dataclasses.replace(p.controller, K_ism=1.25 * p.controller.K_ism))
     other = render(q)
@@ -74,7 +74,7 @@ def test_parameters_are_baked_in(fresh: object) -> None:
     assert f"controller.K_ism = {q.controller.K_ism!r}" in " ".join(other.files["SUMMARY.txt"].decode().split())
 
 
-def test_every_file_has_the_do_not_modify_banner(fresh: object) -> None:
+def test_every_file_has_the_do_not_modify_banner(fresh: Generated) -> None:
     for name, data in fresh.files.items():
         head = data.decode().splitlines()[:6]
         text = "\n".join(head)
@@ -82,7 +82,7 @@ def test_every_file_has_the_do_not_modify_banner(fresh: object) -> None:
         assert "design.control_law" in text and "CasADi 3.8.2" in text and "Ops:" in text, name
 
 
-def test_api_layout_is_the_documented_one(fresh: object) -> None:
+def test_api_layout_is_the_documented_one(fresh: Generated) -> None:
     # The stable C API of the issue: a change here breaks callers and needs a deliberate decision.
     assert control_law.MEAS_NAMES == ("p_N", "p_P", "v", "y", "a")
     assert control_law.REF_NAMES == ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
@@ -102,6 +102,14 @@ def test_strict_build_exports_only_the_api(lib: build.Library) -> None:
     want = build.expected_symbols()
     assert build.exported_symbols(lib.static) == want
     assert build.exported_symbols(lib.shared) - TOOLCHAIN_SYMBOLS == want
+
+
+def test_no_writable_globals(lib: build.Library) -> None:
+    # Re-entrancy: all state lives in the caller's struct, so the objects have no data/bss
+    # symbols at all (local or global), only code and read-only constants.
+    out = build.run(["nm", lib.static])
+    kinds = {ln.split()[1] for ln in out.splitlines() if len(ln.split()) == 3}
+    assert kinds <= {"T", "t", "r", "R", "U"}, kinds
 
 
 def test_example_runs_and_matches_the_symbolic_controller(lib: build.Library, tmp_path: Path) -> None:
@@ -134,9 +142,7 @@ def test_both_libraries_link_into_one_program(lib: build.Library, tmp_path: Path
         assert f" T {t.prefix}_step" in nm
 
 
-def test_cli_writes_the_tree_and_checks_it(fresh: object, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from codegen.__main__ import main
-
+def test_cli_writes_the_tree(fresh: Generated, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--out", str(tmp_path / "gen")]) == 0
     assert {p.name: p.read_bytes() for p in (tmp_path / "gen").iterdir()} == fresh.files
     text = capsys.readouterr().out
