@@ -140,10 +140,10 @@ def bench(kind: str, cc: str, runs: int, c_steps: int, py_steps: int) -> dict[st
     sym.init(params.load().controller.t_F, meas[0], ref[0])
     f, x = sym.ctrl.step, sym.x
     sym_raw = py_bench(lambda k: f.call([x, meas[k % 1024], ref[k % 1024]]), py_steps // 20, runs)
-    sym_full = py_bench(lambda k: sym.step(meas[k % 1024], ref[k % 1024]), py_steps // 20, runs)
+    sym_full = py_bench(lambda k: sym.step(meas[k % 1024], ref[k % 1024]), py_steps // 4, runs)
     return {"C loop (compiled benchmark)": c_loop, "ctypes call (prebuilt structs)": ctypes_raw,
-            "CController.step (numpy in/out)": ctypes_full, "CasADi Function.call": sym_raw,
-            "SymbolicController.step": sym_full, "_init_c": [c_init]}
+            "CController.step (numpy in/out)": ctypes_full, "CasADi Function.call (numpy args)": sym_raw,
+            "SymbolicController.step (buffers)": sym_full, "_init_c": [c_init]}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,6 +18,7 @@ import re
 from functools import lru_cache
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from codegen import build
@@ -145,6 +146,32 @@ class CController:
         self._state.x[:] = [float(e) for e in v]
 
 
+class Evaluator:
+    """Numeric evaluation of a CasADi Function through numpy buffers bound once.
+
+    Same SX virtual machine as ``Function.call``, without the per-call numpy <-> DM
+    conversions, which cost ~20x the evaluation itself.
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        for i in range(f.n_in()):
+            if not f.sparsity_in(i).is_dense():
+                raise ValueError(f"{f.name()}: input {f.name_in(i)} is sparse; Evaluator needs dense inputs")
+        self.args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        self._buf, self._eval = f.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args: float | np.ndarray) -> list[np.ndarray]:
+        for dst, src in zip(self.args, args, strict=True):
+            dst[:] = src
+        self._eval()
+        return [r.copy() for r in self.res]
+
+
 class SymbolicController:
     """The CasADi init/step Functions of ``kind``, with the state kept in Python."""
 
@@ -152,21 +179,22 @@ class SymbolicController:
         _check_kind(kind)
         self.kind = kind
         self.ctrl = control_law.build(params if params is not None else params_mod.load(), kind)
+        self._init, self._step = Evaluator(self.ctrl.init), Evaluator(self.ctrl.step)
         self._x = np.zeros(len(control_law.STATE_NAMES))
 
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
         m = _vector("meas", meas, len(control_law.MEAS_NAMES))
         r = _vector("ref", ref, len(control_law.REF_NAMES))
-        state, status = self.ctrl.init.call([float(t_F), m, r])
-        self._x = np.asarray(state, dtype=float).reshape(-1)
-        return int(float(status))
+        state, status = self._init(float(t_F), m, r)
+        self._x = state
+        return int(status[0])
 
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
         m = _vector("meas", meas, len(control_law.MEAS_NAMES))
         r = _vector("ref", ref, len(control_law.REF_NAMES))
-        u, nxt, diag = self.ctrl.step.call([self._x, m, r])
-        self._x = np.asarray(nxt, dtype=float).reshape(-1)
-        return float(u), np.asarray(diag, dtype=float).reshape(-1)
+        u, nxt, diag = self._step(self._x, m, r)
+        self._x = nxt
+        return float(u[0]), diag
 
     def step_full(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, dict[str, float], int]:
         u, d = self.step(meas, ref)

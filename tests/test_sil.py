@@ -178,6 +178,22 @@ def test_ctypes_mirrors_match_the_c_layout(cc: str, tmp_path: Path) -> None:
     assert out == expect
 
 
+def test_symbolic_twin_is_the_casadi_function() -> None:
+    # SymbolicController evaluates through bound buffers; it must be Function.call exactly.
+    rng = np.random.default_rng(4)
+    for kind in KINDS:
+        s = SymbolicController(kind, params=P)
+        meas, ref = random_meas(rng), random_ref(rng)
+        s.init(CP.t_F, meas, ref)
+        x0, st0 = (np.asarray(v).ravel() for v in s.ctrl.init.call([CP.t_F, meas, ref]))
+        assert np.array_equal(s.x, x0)
+        for _ in range(5):
+            meas, ref = random_meas(rng), random_ref(rng)
+            u, nxt, diag = (np.asarray(v).ravel() for v in s.ctrl.step.call([s.x, meas, ref]))
+            us, ds = s.step(meas, ref)
+            assert us == u[0] and np.array_equal(ds, diag) and np.array_equal(s.x, nxt)
+
+
 def test_interface_rejects_bad_shapes(cc: str) -> None:
     for ctrl in (CController("proposed", cc=cc), SymbolicController("proposed", params=P)):
         with pytest.raises(ValueError, match="meas: expected 5 numbers"):
