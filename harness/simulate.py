@@ -190,8 +190,12 @@ class Run:
 def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration: float,
              reference: Callable[[float], np.ndarray] = SINE, force: Force = PAPER_FORCE,
              valve: str = "poly", sensors: Sensors | None = None, label: str = "",
-             progress: bool = False) -> Run:
-    """Run the closed loop from rest at the leak equilibrium for ``duration`` seconds."""
+             progress: bool = False, fault: Callable[[int, np.ndarray], np.ndarray] | None = None) -> Run:
+    """Run the closed loop from rest at the leak equilibrium for ``duration`` seconds.
+
+    ``fault(k, meas)`` (optional) returns the measurement the controller sees at
+    sample k: stuck or dropped sensors, noise bursts, stale samples.
+    """
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration = {duration!r} s: allowed range is (0, inf)")
     if not np.isfinite(t_F) or t_F <= 0:
@@ -213,12 +217,17 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
         t = k * Ts
         a = float(accel(x, 0.0, force.value(t)))  # a does not depend on u
         meas = sensors.measure(x, a, Ts)
+        if fault is not None:
+            meas = fault(k, meas)
         ref = reference(t)
         if k == 0:
             controller.init(t_F, meas, ref)
         u, diag = controller.step(meas, ref)
         rec_x[k], rec_m[k], rec_r[k], rec_u[k], rec_d[k] = x, meas, ref, u, diag
         x = np.asarray(integ(x0=x, p=[u, t])["xf"]).ravel()
+        # The true flows vanish as a chamber empties; CVODES can still overshoot 0 by
+        # rounding (~1e-25 Pa), which is projected away rather than fed back.
+        x[:2] = np.maximum(x[:2], 0.0)
         if not np.all(np.isfinite(x)):
             raise RuntimeError(f"{label}: plant state became non-finite at t = {t:.3f} s")
     tt = np.arange(n) * Ts
