@@ -240,8 +240,10 @@ def _render_controller(params: Params, target: Target, digest: str,
         ("U_MAX", dom.u_max, "V", "|u| <= U_MAX"),
         ("T_CLAMP", cl.T_CLAMP, "s", "the time counter x[T] stops here"),
     ]
-    const_defines = "\n".join(f"#define {PU}_{n:<12} {_c_double(v):<8} /* {u}: {c} */" for n, v, u, c in consts)
-    x_defines = "\n".join(f"#define {PU}_X_{n.upper():<8} {i}" for i, n in enumerate(cl.STATE_NAMES))
+    vw = max(len(_c_double(v)) for _, v, _, _ in consts)
+    const_defines = "\n".join(f"#define {PU}_{n:<12} {_c_double(v):<{vw}} /* {u}: {c} */" for n, v, u, c in consts)
+    xw = max(len(n) for n in cl.STATE_NAMES)
+    x_defines = "\n".join(f"#define {PU}_X_{n.upper():<{xw}} {i}" for i, n in enumerate(cl.STATE_NAMES))
     x_doc = "\n".join(f"                                     [{i}] {n} [{u}]"
                       for i, (n, u) in enumerate(zip(cl.STATE_NAMES, cl.STATE_UNITS, strict=True)))
     diag_names = [n for n in cl.DIAG_NAMES if n != "status"]

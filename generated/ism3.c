@@ -38,10 +38,11 @@ static void ism3_pack(const ism3_meas *m, const ism3_ref *r, double meas[ISM3_NM
     ref[3] = r->dddy_ref;
 }
 
-/* Input validation stage, run on the packed inputs before the kernel.
- * It returns status bits (above ISM3_STATUS_KERNEL_MASK) to OR into the result and may
- * replace the inputs by a fallback. Nothing is checked yet: NaN/Inf/range checks with
- * fallback are a separate step and go here. */
+/* Wrapper-side validation stage, run on the packed inputs before the kernel.
+ * The kernel already guards measurements and references (design.control_law.validate:
+ * NaN/Inf/range checks, fallback, bits within ISM3_STATUS_KERNEL_MASK). Checks only the
+ * C side can make go here; they return bits above ISM3_STATUS_KERNEL_MASK to OR into
+ * the result and may replace the inputs by a fallback. None yet. */
 static uint32_t ism3_validate_init(double *t_F, double meas[ISM3_NMEAS], double ref[ISM3_NREF])
 {
     (void)t_F;

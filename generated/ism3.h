@@ -44,11 +44,11 @@ extern "C" {
 #define ISM3_STATUS_KERNEL_MASK UINT32_C(0xfff)
 
 /* Constants baked in at code generation (from design/actuator.toml). */
-#define ISM3_TS           0.001    /* s: sample period */
-#define ISM3_T_F_NOMINAL  2.0      /* s: predefined convergence time of the nominal design */
-#define ISM3_T_F_MIN      0.05     /* s: smallest t_F init accepts */
-#define ISM3_T_F_MAX      10.0     /* s: largest t_F init accepts */
-#define ISM3_U_MAX        10.0     /* V: |u| <= U_MAX */
+#define ISM3_TS           0.001     /* s: sample period */
+#define ISM3_T_F_NOMINAL  2.0       /* s: predefined convergence time of the nominal design */
+#define ISM3_T_F_MIN      0.05      /* s: smallest t_F init accepts */
+#define ISM3_T_F_MAX      10.0      /* s: largest t_F init accepts */
+#define ISM3_U_MAX        10.0      /* V: |u| <= U_MAX */
 #define ISM3_T_CLAMP      1000000.0 /* s: the time counter x[T] stops here */
 
 /* Sizes: controller state and the CasADi work area sized at code generation. */
@@ -57,15 +57,15 @@ extern "C" {
 #define ISM3_SZ_IW 1
 
 /* Indices into ism3_state.x. */
-#define ISM3_X_T        0
-#define ISM3_X_DELTA_1  1
-#define ISM3_X_DELTA_2  2
-#define ISM3_X_DELTA_3  3
-#define ISM3_X_S_MEM    4
-#define ISM3_X_V1       5
-#define ISM3_X_U_PREV   6
-#define ISM3_X_T_F      7
-#define ISM3_X_Z_PREV   8
+#define ISM3_X_T          0
+#define ISM3_X_DELTA_1    1
+#define ISM3_X_DELTA_2    2
+#define ISM3_X_DELTA_3    3
+#define ISM3_X_S_MEM      4
+#define ISM3_X_V1         5
+#define ISM3_X_U_PREV     6
+#define ISM3_X_T_F        7
+#define ISM3_X_Z_PREV     8
 #define ISM3_X_Y_REF_PREV 9
 
 /* Measurements at the sample. */

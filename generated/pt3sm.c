@@ -38,10 +38,11 @@ static void pt3sm_pack(const pt3sm_meas *m, const pt3sm_ref *r, double meas[PT3S
     ref[3] = r->dddy_ref;
 }
 
-/* Input validation stage, run on the packed inputs before the kernel.
- * It returns status bits (above PT3SM_STATUS_KERNEL_MASK) to OR into the result and may
- * replace the inputs by a fallback. Nothing is checked yet: NaN/Inf/range checks with
- * fallback are a separate step and go here. */
+/* Wrapper-side validation stage, run on the packed inputs before the kernel.
+ * The kernel already guards measurements and references (design.control_law.validate:
+ * NaN/Inf/range checks, fallback, bits within PT3SM_STATUS_KERNEL_MASK). Checks only the
+ * C side can make go here; they return bits above PT3SM_STATUS_KERNEL_MASK to OR into
+ * the result and may replace the inputs by a fallback. None yet. */
 static uint32_t pt3sm_validate_init(double *t_F, double meas[PT3SM_NMEAS], double ref[PT3SM_NREF])
 {
     (void)t_F;

@@ -147,6 +147,28 @@ def test_random_states_and_domain_points(pair: tuple[CController, SymbolicContro
     assert all(v > 0 for v in seen.values()), seen
 
 
+def test_faulty_inputs_in_lockstep(pair: tuple[CController, SymbolicController]) -> None:
+    # NaN/Inf and out-of-range fields: the C must take the same guard branches as the
+    # CasADi VM (C99 comparisons, fmin/fmax and the ternary with NaN), bit for bit.
+    c, s = pair
+    rng = np.random.default_rng(5)
+    bad = [np.nan, np.inf, -np.inf, 0.0, -1e5, 9e5, 1e300]
+    for t_F in (np.nan, np.inf, -np.inf, CP.t_F):
+        meas, ref = random_meas(rng), random_ref(rng)
+        assert c.init(t_F, meas, ref) == s.init(t_F, meas, ref)
+        close(c.x, s.x, f"state after init(t_F = {t_F})")
+    seq = []
+    for vec, n in ((0, len(cl.MEAS_NAMES)), (1, len(cl.REF_NAMES))):
+        for i in range(n):
+            for v in bad:
+                pair_in = [random_meas(rng), random_ref(rng)]
+                pair_in[vec][i] = v
+                seq += [tuple(pair_in), (random_meas(rng), random_ref(rng))]  # a good sample between faults
+    diags = lockstep(c, s, iter(seq))
+    assert np.all(np.isfinite(c.x)) and all(np.isfinite(d[cl.DIAG_NAMES.index("u_raw")]) for d in diags)
+    assert any(int(d[STATUS]) & ~int(cl.STATUS_NOMINAL_OFF) for d in diags)
+
+
 def test_time_counter_clamp(pair: tuple[CController, SymbolicController]) -> None:
     c, s = pair
     rng = np.random.default_rng(3)
