@@ -189,10 +189,11 @@ def test_interval_bound_sparse_gradient() -> None:
                                        "side has zero width and the gradient enclosure is unbounded (inf * 0)")
 def test_interval_bound_zero_width_side_unbounded_gradient() -> None:
     x = ca.SX.sym("x", 2)
-    f = ca.Function("f", [x], [x[0] / x[1] + x[1]])  # d/dx1 unbounded when x1 spans 0
-    lo = [np.array([1.0]), np.array([-1.0])]
-    hi = [np.array([1.0]), np.array([1.0])]
+    f = ca.Function("f", [x], [x[0] * x[0] / x[1]])  # d/dx0 = 2 x0 / x1: unbounded while x1 spans 0
+    lo = [np.array([1.0]), np.array([-1.0])]  # x0 fixed at 1 (zero width); f(centre) = f(1, 0.5) = 2 is finite
+    hi = [np.array([1.0]), np.array([2.0])]
     b_lo, b_hi = certificate.interval_bound(f, lo, hi)
+    # A valid (if useless) enclosure of 1/x1 over [-1, 2] is [-inf, inf]; NaN is no enclosure at all.
     assert not np.isnan(b_lo[0]) and not np.isnan(b_hi[0])
 
 

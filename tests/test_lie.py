@@ -191,3 +191,15 @@ def test_is_identically_zero() -> None:
     assert not lie.is_identically_zero(ca.SX(5e-324))
     assert not lie.is_identically_zero(x[0] * x[1])
     assert not lie.is_identically_zero(ca.vertcat(0, x[0]))
+
+
+def test_relative_degree_one_with_disturbance() -> None:
+    # x' = -2 x + 3 u + x w, y = x: r = 1, Phi = 3, Psi = -2 x, Lambda = x w (by hand).
+    x = ca.SX.sym("x", 1)
+    nf = lie.normal_form(-2 * x, ca.SX(3.0), x[0], x, d=x)
+    assert nf.r == 1 and nf.w.numel() == 1
+    pts = RNG.uniform(-2, 2, (1, 50))
+    W = RNG.uniform(-5, 5, (1, 50))
+    np.testing.assert_allclose(evaluate(x, nf.Phi, pts), 3.0, rtol=1e-15)
+    np.testing.assert_allclose(evaluate(x, nf.Psi, pts), -2 * pts[0], rtol=1e-15)
+    np.testing.assert_allclose(evaluate(x, nf.Lambda, pts, nf.w, W), pts[0] * W[0], rtol=1e-15)

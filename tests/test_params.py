@@ -122,6 +122,18 @@ def test_p_a_not_below_p_s(doc: dict[str, Any]) -> None:
     _raises(doc, "valve.p_a", repr(8.0e5))
 
 
+def test_y_stop_outside_stroke(doc: dict[str, Any]) -> None:
+    # End stops must lie between the operating stroke and the cylinder end V0/S (75.6 mm).
+    for bad in (0.07, 0.08):
+        doc["plant"]["y_stop"] = bad
+        _raises(doc, "plant.y_stop", repr(bad))
+
+
+def test_guard_band_inverted(doc: dict[str, Any]) -> None:
+    doc["guard"]["p_lo"] = 9.5e5
+    _raises(doc, "guard.p_lo", repr(9.5e5))
+
+
 def test_t_f_outside_its_bounds(doc: dict[str, Any]) -> None:
     doc["controller"]["t_F"] = 20.0
     _raises(doc, "controller.t_F", repr(20.0))
