@@ -61,6 +61,11 @@ def _struct(name: str, fields: list[tuple[str, type]]) -> type[ctypes.Structure]
     return type(name, (ctypes.Structure,), {"_fields_": fields})
 
 
+def _doubles(obj: ctypes.Structure, n: int) -> np.ndarray:
+    """The first n doubles of a struct as a writable numpy view (the fields are all double there)."""
+    return np.ctypeslib.as_array((ctypes.c_double * n).from_buffer(obj))
+
+
 class CApi:
     """ctypes view of one prefix's API in a loaded library."""
 
@@ -107,43 +112,44 @@ class CController:
         self._meas, self._ref, self._out = self.api.Meas(), self.api.Ref(), self.api.Output()
         self._sp, self._mp, self._rp, self._op = (ctypes.byref(o) for o in (self._state, self._meas, self._ref,
                                                                              self._out))
+        # numpy views on the structs' memory: one vector copy per call instead of a setattr per field.
+        self._mv = _doubles(self._meas, len(control_law.MEAS_NAMES))
+        self._rv = _doubles(self._ref, len(control_law.REF_NAMES))
+        self._ov = _doubles(self._out, 1 + len(DIAG_FIELDS))  # u, then the diag fields; status follows
+        self._xv = np.ctypeslib.as_array(self._state.x)
 
     def _load_inputs(self, meas: np.ndarray, ref: np.ndarray) -> None:
-        m = _vector("meas", meas, len(control_law.MEAS_NAMES))
-        r = _vector("ref", ref, len(control_law.REF_NAMES))
-        for n, v in zip(control_law.MEAS_NAMES, m, strict=True):
-            setattr(self._meas, n, float(v))
-        for n, v in zip(control_law.REF_NAMES, r, strict=True):
-            setattr(self._ref, n, float(v))
+        self._mv[:] = _vector("meas", meas, len(control_law.MEAS_NAMES))
+        self._rv[:] = _vector("ref", ref, len(control_law.REF_NAMES))
 
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
         """Initialise from the first sample; returns the status word."""
         self._load_inputs(meas, ref)
         return int(self.api.init(self._sp, float(t_F), self._mp, self._rp))
 
-    def step_full(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, dict[str, float], int]:
-        """One sample: (u [V], diagnostics by name, status word)."""
-        self._load_inputs(meas, ref)
-        status = int(self.api.step(self._sp, self._mp, self._rp, self._op))
-        diag = {n: float(getattr(self._out, n)) for n in DIAG_FIELDS}
-        diag["status"] = float(self._out.status)
-        return float(self._out.u), diag, status
-
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
         """One sample: (u [V], diag in DIAG_NAMES order, status as float last)."""
-        u, diag, _ = self.step_full(meas, ref)
-        return u, np.array([diag[n] for n in control_law.DIAG_NAMES])
+        self._load_inputs(meas, ref)
+        status = self.api.step(self._sp, self._mp, self._rp, self._op)
+        diag = np.empty(len(control_law.DIAG_NAMES))
+        diag[:-1] = self._ov[1:]
+        diag[-1] = float(status)
+        return float(self._ov[0]), diag
+
+    def step_full(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, dict[str, float], int]:
+        """One sample: (u [V], diagnostics by name, status word)."""
+        u, d = self.step(meas, ref)
+        return u, dict(zip(control_law.DIAG_NAMES, (float(v) for v in d), strict=True)), int(self._out.status)
 
     @property
     def x(self) -> np.ndarray:
         """The controller state vector (a copy), STATE_NAMES order."""
-        return np.array(self._state.x[:], dtype=float)
+        return self._xv.copy()
 
     @x.setter
     def x(self, value: np.ndarray) -> None:
         """Set the state directly (tests start from arbitrary states)."""
-        v = _vector("x", value, len(control_law.STATE_NAMES))
-        self._state.x[:] = [float(e) for e in v]
+        self._xv[:] = _vector("x", value, len(control_law.STATE_NAMES))
 
 
 class Evaluator:
