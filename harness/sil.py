@@ -8,7 +8,9 @@ word; ``x`` is the controller state vector.
 
 The C side is ``build/<cc>/libpneu3smc.so``, compiled from generated/ on first use
 (``codegen.build.ensure_built``). The ctypes mirrors of the structs are built from
-the same name tuples the generator uses, and their sizes from the header.
+the same name tuples the generator uses, and their sizes from the header. The C has
+its parameters baked in: ``CController(kind, params=p)`` checks that generated/ was
+made from ``p`` (by digest) and refuses otherwise.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from codegen import build
-from codegen.generate import TARGETS
+from codegen.generate import TARGETS, params_digest
 from design import control_law
 from design import params as params_mod
 from design.params import Params
@@ -103,11 +105,19 @@ def load(cc: str | None = None, path: Path | None = None) -> tuple[ctypes.CDLL, 
 class CController:
     """The compiled C controller ``kind`` ("proposed" or "ism") through ctypes."""
 
-    def __init__(self, kind: str = "proposed", *, cc: str | None = None, lib_path: Path | None = None) -> None:
+    def __init__(self, kind: str = "proposed", *, cc: str | None = None, lib_path: Path | None = None,
+                 params: Params | None = None) -> None:
         self.kind = kind
         self.prefix = _check_kind(kind)
         dll, include = load(cc, lib_path)
-        self.api = CApi(dll, include / f"{self.prefix}.h", self.prefix)
+        header = include / f"{self.prefix}.h"
+        if params is not None:  # the C has its parameters baked in: refuse to stand in for others
+            m = re.search(r"digest ([0-9a-f]+)\.", header.read_text())
+            if m is None or m.group(1) != params_digest(params):
+                raise ValueError(f"{header}: generated for parameter digest {m.group(1) if m else '?'}, "
+                                 f"not {params_digest(params)} of {params.source or 'these parameters'}; "
+                                 "regenerate with `python -m codegen --params FILE`")
+        self.api = CApi(dll, header, self.prefix)
         self._state = self.api.State()
         self._meas, self._ref, self._out = self.api.Meas(), self.api.Ref(), self.api.Output()
         self._sp, self._mp, self._rp, self._op = (ctypes.byref(o) for o in (self._state, self._meas, self._ref,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
@@ -222,6 +223,10 @@ def test_interface_rejects_bad_shapes(cc: str) -> None:
             ctrl.init(CP.t_F, np.zeros(4), np.zeros(4))
     with pytest.raises(ValueError, match="allowed values"):
         CController("pid", cc=cc)
+    CController("proposed", cc=cc, params=P)  # the baked-in parameters: accepted
+    other = dataclasses.replace(P, controller=dataclasses.replace(CP, k1=2 * CP.k1))
+    with pytest.raises(ValueError, match="python -m codegen --params"):
+        CController("proposed", cc=cc, params=other)
 
 
 def test_closed_loop_c_matches_symbolic() -> None:
