@@ -121,12 +121,12 @@ def render_float(params: Params) -> dict[str, bytes]:
     """
     digest, source = gen.params_digest(params), gen._source_name(params)
     files: dict[str, bytes] = {}
+    note = "/* Single-precision variant: post-processed by codegen/single.py (python -m codegen.single). */\n"
     # _render_controller reads the module-level options: switch them, restore on exit.
     with mock.patch.dict(gen.CASADI_OPTIONS, {"casadi_real": "float"}):
         for t in gen.TARGETS:
             _, fs = gen._render_controller(params, t, digest, source)
             for name, text in fs.items():
-                note = "/* Single-precision variant: post-processed by codegen/single.py (python -m codegen.single). */\n"
                 files[name] = (note + to_float_source(text)).encode()
     return files
 

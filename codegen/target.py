@@ -1,0 +1,321 @@
+"""Embedded target: ``python -m codegen.target`` cross-compiles the controllers for ARM Cortex-M4F.
+
+Each controller (``generated/<prefix>.c``, the wrapper with its kernel) is compiled
+with ``arm-none-eabi-gcc`` and :data:`ARM_FLAGS`, in double (generated/) and in
+float (build/float/, :mod:`codegen.single`), into ``build/arm/<precision>/``.
+Reported per object: text/data/bss (``arm-none-eabi-size``) and the worst-case
+stack of ``<prefix>_step`` and ``<prefix>_init``.
+
+Stack: the wrapper's own frame is the ``-fstack-usage`` figure (the kernel is a
+static function inlined into it; :func:`analyse` checks that no function of the
+object is left as a callee). The library callees (libgcc's soft-double
+``__aeabi_*``, newlib's ``sqrt``, ``fmax``, ...) have no .su file, so the object is
+linked against newlib/libgcc (``-nostartfiles``, the step as entry point,
+``--gc-sections``) and every function reachable from the step gets its frame from
+its prologue (``push``/``stmdb``, ``vpush``/``vstmdb``, ``sub sp``). The worst case
+is the largest sum of frames along a call chain. Assumptions, checked where
+possible: no recursion (a cycle raises), no indirect calls (``blx rN`` raises), no
+variable-length stack (``sub sp, rN`` raises), interrupts not counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from codegen.build import BUILD, run
+from codegen.generate import GENERATED, ROOT, TARGETS
+
+ARM_CC = "arm-none-eabi-gcc"
+ARM_SIZE = "arm-none-eabi-size"
+ARM_OBJDUMP = "arm-none-eabi-objdump"
+CPU_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
+ARM_FLAGS = (*CPU_FLAGS, "-O2", "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror",
+             "-ffunction-sections", "-fdata-sections", "-fstack-usage")
+FLOAT_EXTRA = ("-Wdouble-promotion", "-Wfloat-conversion")
+ARM_DIR = BUILD / "arm"
+REPORT = ROOT / "docs" / "target_report.md"
+ENTRIES = ("step", "init")
+
+
+@dataclass(frozen=True)
+class Size:
+    """Section sizes of one object [bytes]."""
+
+    text: int
+    data: int
+    bss: int
+
+
+@dataclass(frozen=True)
+class Stack:
+    """Worst-case stack of one entry point [bytes]: own frame plus the deepest callee chain."""
+
+    entry: str
+    own: int  # from the .su file
+    total: int  # own + deepest chain below
+    chain: tuple[tuple[str, int], ...]  # (function, frame) from the entry down
+
+
+@dataclass(frozen=True)
+class Result:
+    """One controller in one precision."""
+
+    prefix: str
+    precision: str
+    obj: Path
+    size: Size
+    stacks: dict[str, Stack] = field(default_factory=dict)
+    callees: tuple[str, ...] = ()  # library functions the step calls
+
+
+def available() -> bool:
+    """True when the ARM toolchain is on PATH."""
+    return all(shutil.which(t) for t in (ARM_CC, ARM_SIZE, ARM_OBJDUMP))
+
+
+def parse_size(text: str) -> Size:
+    """The first data row of ``arm-none-eabi-size`` (Berkeley format)."""
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) >= 3 and all(p.isdigit() for p in parts[:3]):
+            return Size(int(parts[0]), int(parts[1]), int(parts[2]))
+    raise ValueError(f"no size row in:\n{text}")
+
+
+def parse_su(text: str) -> dict[str, tuple[int, str]]:
+    """``file:line:col:function<TAB>bytes<TAB>qualifier`` lines -> {function: (bytes, qualifier)}."""
+    out: dict[str, tuple[int, str]] = {}
+    for line in text.splitlines():
+        if not line.strip():
+            continue
+        loc, nbytes, qual = line.rsplit("\t", 2)
+        out[loc.rsplit(":", 1)[-1]] = (int(nbytes), qual.strip())
+    return out
+
+
+def _reg_count(regs: str) -> tuple[int, int]:
+    """(core registers, bytes) of a register list such as ``r4, r5, r6, lr`` or ``d8-d11``."""
+    n_bytes = 0
+    n = 0
+    for item in regs.split(","):
+        item = item.strip()
+        m = re.fullmatch(r"([rsd])(\d+)-[rsd](\d+)", item)
+        if m:
+            k = int(m.group(3)) - int(m.group(2)) + 1
+            kind = m.group(1)
+        else:
+            k = 1
+            kind = "d" if item.startswith("d") else "s" if re.fullmatch(r"s\d+", item) else "r"
+        n += k
+        n_bytes += k * (8 if kind == "d" else 4)
+    return n, n_bytes
+
+
+_FUNC = re.compile(r"^[0-9a-f]+ <([^>]+)>:$")
+# Plain and conditional branches: a tail call when the target is another function's start.
+_BRANCH = re.compile(r"b(?:eq|ne|cs|cc|hs|lo|mi|pl|vs|vc|hi|ls|ge|lt|gt|le|al)?(?:\.w|\.n)?")
+_INSN = re.compile(r"^\s*[0-9a-f]+:\s+(\S+)\s*(.*)$")  # objdump --no-show-raw-insn
+
+
+def frames_and_calls(disasm: str) -> tuple[dict[str, int], dict[str, set[str]]]:
+    """Per function of a linked ELF's disassembly: stack bytes its prologue reserves, and its callees.
+
+    Every stack-reserving instruction of the function is summed (an upper bound when
+    a function has several entry paths). Tail calls (``b.w`` to another function's
+    start) count as calls.
+    """
+    frames: dict[str, int] = {}
+    calls: dict[str, set[str]] = {}
+    cur: str | None = None
+    for line in disasm.splitlines():
+        m = _FUNC.match(line)
+        if m:
+            cur = m.group(1)
+            frames[cur] = 0
+            calls[cur] = set()
+            continue
+        if cur is None:
+            continue
+        m = _INSN.match(line)
+        if not m:
+            continue
+        op, args = m.group(1), re.split(r"\s[;@]\s", m.group(2))[0].strip()  # drop "@ ..." comments
+        if op in ("push", "push.w", "vpush", "vpush.w") or (
+                op.startswith(("stmdb", "stmfd", "vstmdb")) and args.startswith("sp!")):
+            regs = re.search(r"\{([^}]*)\}", args)
+            if regs:
+                frames[cur] += _reg_count(regs.group(1))[1]
+        elif re.fullmatch(r"subw?(\.w)?|subs", op) and re.match(r"sp,\s*(sp,\s*)?#", args):
+            frames[cur] += int(re.search(r"#(\d+)", args).group(1))
+        elif op.startswith("sub") and re.match(r"sp,\s*(sp,\s*)?r\d+", args):
+            raise RuntimeError(f"{cur}: variable-sized stack adjustment `{op} {args}`")
+        elif op.startswith("blx") and re.match(r"r\d+|ip|lr", args):
+            raise RuntimeError(f"{cur}: indirect call `{op} {args}`: the call graph is not static")
+        elif op in ("bl", "blx") or _BRANCH.fullmatch(op):
+            t = re.search(r"<([^>+]+)(\+0x[0-9a-f]+)?>", args)
+            if t and not t.group(2) and t.group(1) != cur:
+                calls[cur].add(t.group(1))
+    return frames, calls
+
+
+def worst_chain(entry: str, frames: dict[str, int], calls: dict[str, set[str]]) -> tuple[int, list[tuple[str, int]]]:
+    """Largest sum of frames over call chains from ``entry`` (depth-first; raises on recursion)."""
+    memo: dict[str, tuple[int, list[tuple[str, int]]]] = {}
+
+    def visit(f: str, path: tuple[str, ...]) -> tuple[int, list[tuple[str, int]]]:
+        if f in path:
+            raise RuntimeError(f"recursion: {' -> '.join((*path, f))}; no static stack bound")
+        if f in memo:
+            return memo[f]
+        best: tuple[int, list[tuple[str, int]]] = (0, [])
+        for g in sorted(calls.get(f, ())):
+            sub = visit(g, (*path, f))
+            if sub[0] > best[0]:
+                best = sub
+        res = (frames.get(f, 0) + best[0], [(f, frames.get(f, 0)), *best[1]])
+        memo[f] = res
+        return res
+
+    return visit(entry, ())
+
+
+def compile_object(src: Path, prefix: str, out: Path, precision: str) -> Path:
+    """Cross-compile ``src/<prefix>.c`` to ``out/<prefix>.o`` (and its .su)."""
+    out.mkdir(parents=True, exist_ok=True)
+    extra = FLOAT_EXTRA if precision == "float" else ()
+    obj = out / f"{prefix}.o"
+    run([ARM_CC, *ARM_FLAGS, *extra, f"-I{src}", "-c", src / f"{prefix}.c", "-o", obj])
+    return obj
+
+
+def analyse(obj: Path, prefix: str, precision: str) -> Result:
+    """Size and worst-case stack of one cross-compiled object."""
+    size = parse_size(run([ARM_SIZE, obj]))
+    su = parse_su(obj.with_suffix(".su").read_text())
+    stacks: dict[str, Stack] = {}
+    callees: set[str] = set()
+    for entry in ENTRIES:
+        name = f"{prefix}_{entry}"
+        if name not in su:
+            raise RuntimeError(f"{obj.with_suffix('.su')}: no stack figure for {name}")
+        own, qual = su[name]
+        if qual != "static":
+            raise RuntimeError(f"{name}: stack usage is {qual!r}, not static: no compile-time bound")
+        elf = obj.with_name(f"{prefix}_{entry}.elf")
+        # Link only to resolve library callees; the entry point keeps exactly the reachable code.
+        run([ARM_CC, *CPU_FLAGS, "-nostartfiles", "-Wl,--gc-sections", f"-Wl,-e,{name}", "-o", elf, obj,
+             "-lm", "-lc", "-lgcc"])
+        frames, calls = frames_and_calls(run([ARM_OBJDUMP, "-d", "--no-show-raw-insn", elf]))
+        own_fns = {f for f in su if f != name and f in calls}
+        if any(f in calls[name] for f in own_fns):
+            raise RuntimeError(f"{name} calls functions of its own object ({own_fns}): sum their .su figures")
+        frames[name] = own  # the compiler's figure for our code, the prologue analysis for the libraries
+        total, chain = worst_chain(name, frames, calls)
+        stacks[entry] = Stack(entry=name, own=own, total=total, chain=tuple(chain))
+        if entry == "step":
+            callees = set(calls[name])
+    return Result(prefix=prefix, precision=precision, obj=obj, size=size, stacks=stacks,
+                  callees=tuple(sorted(callees)))
+
+
+def build_all(precisions: tuple[str, ...] = ("double", "float"), out: Path = ARM_DIR) -> list[Result]:
+    """Cross-compile and analyse every controller in every precision."""
+    results = []
+    for precision in precisions:
+        if precision == "double":
+            src = GENERATED
+        elif precision == "float":
+            from codegen import single
+
+            src = single.emit().src
+        else:
+            raise ValueError(f"precision = {precision!r}: allowed values are 'double', 'float'")
+        for t in TARGETS:
+            obj = compile_object(src, t.prefix, out / precision, precision)
+            results.append(analyse(obj, t.prefix, precision))
+    return results
+
+
+def table(results: list[Result]) -> list[str]:
+    """Markdown table of the figures."""
+    rows = ["| controller | precision | text [B] | data [B] | bss [B] | step frame [B] | step worst-case [B] "
+            "| init frame [B] | init worst-case [B] |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in results:
+        s, i = r.stacks["step"], r.stacks["init"]
+        rows.append(f"| {r.prefix} | {r.precision} | {r.size.text} | {r.size.data} | {r.size.bss} | {s.own} | "
+                    f"{s.total} | {i.own} | {i.total} |")
+    return rows
+
+
+def _toolchain_version() -> str:
+    return subprocess.run([ARM_CC, "--version"], capture_output=True, text=True, check=True).stdout.splitlines()[0]
+
+
+def report(results: list[Result]) -> str:
+    """The docs/target_report.md text."""
+    lines = ["# Embedded target: ARM Cortex-M4F", "",
+             "Generated by `python -m codegen.target` (codegen/target.py); do not edit by hand.", "",
+             f"Toolchain: `{_toolchain_version()}`.", "",
+             f"Flags: `{' '.join(ARM_FLAGS)}`; the float build adds `{' '.join(FLOAT_EXTRA)}`.", "",
+             "Sources: double = `generated/<prefix>.c` (wrapper + CasADi kernel, one translation unit); "
+             "float = `build/float/<prefix>.c` from `python -m codegen.single`.", "",
+             "## Figures", "", *table(results), "",
+             "text/data/bss: `arm-none-eabi-size` of the object (both entry points, `init` and `step`). "
+             "The state (`<prefix>_state`, kernel work area included) is caller-owned and not in bss.", "",
+             "Frame: the `-fstack-usage` figure of the entry point (all qualifiers `static`); the CasADi kernel "
+             "is a static function inlined into it. Worst case: the frame plus the deepest chain of library "
+             "callees, each taken from its prologue in the linked image (newlib/libgcc have no .su files).", "",
+             "## Worst-case call chains", ""]
+    for r in results:
+        for e in ENTRIES:
+            s = r.stacks[e]
+            chain = " -> ".join(f"{f} ({b})" for f, b in s.chain)
+            lines.append(f"- {r.prefix} {r.precision} `{s.entry}`: {s.total} B = {chain}")
+    lines += ["", "## Library functions called by the step", ""]
+    for r in results:
+        lines.append(f"- {r.prefix} {r.precision}: {', '.join(f'`{c}`' for c in r.callees) or 'none'}")
+    lines += ["", "## Assumptions and notes", "",
+              "- The Cortex-M4F FPU (fpv4-sp-d16) is single precision only: the double build runs every "
+              "operation in libgcc's soft-float routines (`__aeabi_dmul`, ...), the float build in FPU "
+              "instructions. This is why the float build is smaller and much faster.",
+              "- No recursion, no indirect calls, no variable-sized frames: checked on the disassembly "
+              "(the analysis raises otherwise).",
+              "- Frames of library functions are summed over every stack-reserving instruction of the "
+              "function (an upper bound when a function has several prologue paths).",
+              "- Exception entry (8 words, 26 with lazy FPU state stacking) and interrupt nesting are "
+              "not included; add them for the task's stack budget.",
+              "- The figures are for the objects; a linked firmware adds the newlib/libgcc callees' code "
+              "(`text` of the analysis image is larger).", ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m codegen.target", description=__doc__.splitlines()[0])
+    ap.add_argument("--precision", choices=("double", "float", "both"), default="both")
+    ap.add_argument("--no-report", action="store_true", help="print only; do not write docs/target_report.md")
+    a = ap.parse_args(argv)
+    if not available():
+        print(f"error: {ARM_CC} not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)",
+              file=sys.stderr)
+        return 1
+    precisions = ("double", "float") if a.precision == "both" else (a.precision,)
+    results = build_all(precisions)
+    print("\n".join(table(results)))
+    for r in results:
+        print(f"{r.prefix} {r.precision} step calls: {', '.join(r.callees) or 'none'}")
+    if not a.no_report:
+        REPORT.parent.mkdir(parents=True, exist_ok=True)
+        REPORT.write_text(report(results))
+        print(f"wrote {REPORT.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
