@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit report bench clean
+.PHONY: venv codegen test lint verify fit report report-c bench campaign fmu target clean
 
 venv: $(STAMP)
 
@@ -18,6 +18,7 @@ $(STAMP): pyproject.toml
 ## codegen: the main job (generates, compiles and summarises the C controller)
 codegen: venv
 	$(PYTHON) -m design verify
+	$(PYTHON) -m codegen
 
 ## test: the whole test suite
 test: venv
@@ -31,6 +32,21 @@ verify: venv
 
 fit: venv
 	$(PYTHON) -m design fit
+
+## report: the paper's experiments (figures + metrics table) with the symbolic controller; report-c uses the C one
+report: venv
+	$(PYTHON) -m harness.experiments --out report --controller symbolic
+
+report-c: venv codegen
+	$(PYTHON) -m harness.experiments --out report/c --controller c
+
+## bench: controller step timings (C loop, ctypes, CasADi) and closed-loop simulators side by side
+bench: venv
+	$(PYTHON) -m harness.bench_controller
+	$(PYTHON) -m harness.bench_sim
+
+campaign: venv
+	$(PYTHON) -m harness.campaign --n 40 --seed 1 --out report/campaign
 
 clean:
 	rm -rf build report

@@ -78,6 +78,11 @@ def interval_eval(f: ca.Function, lo: list[np.ndarray], hi: list[np.ndarray]) ->
                 r_lo, r_hi = cands.min(axis=0), cands.max(axis=0)
         elif op == ca.OP_NEG:
             r_lo, r_hi = -a_hi, -a_lo
+        elif op == ca.OP_INV:
+            spans0 = (a_lo <= 0) & (a_hi >= 0)
+            with np.errstate(divide="ignore"):
+                r_lo = np.where(spans0, -np.inf, 1.0 / a_hi)
+                r_hi = np.where(spans0, np.inf, 1.0 / a_lo)
         elif op == ca.OP_TWICE:
             r_lo, r_hi = 2 * a_lo, 2 * a_hi
         elif op == ca.OP_SQ:
@@ -104,7 +109,7 @@ def interval_bound(f: ca.Function, lo: list[np.ndarray], hi: list[np.ndarray]) -
     """
     x = ca.SX.sym("x", f.nnz_in(0))
     fx = f(x)
-    grad = ca.Function("grad", [x], [ca.jacobian(fx, x)])
+    grad = ca.Function("grad", [x], [ca.densify(ca.jacobian(fx, x))])  # dense: nonzero j is column j
     nat_lo, nat_hi = interval_eval(f, lo, hi)[0]
     centre = [0.5 * (a + b) for a, b in zip(lo, hi)]
     fc = np.asarray(f.map(len(lo[0]))(np.vstack(centre))).ravel()
@@ -113,7 +118,9 @@ def interval_bound(f: ca.Function, lo: list[np.ndarray], hi: list[np.ndarray]) -
     mv_lo, mv_hi = fc - slack, fc + slack
     for j, (g_lo, g_hi) in enumerate(interval_eval(grad, lo, hi)):
         r_lo, r_hi = lo[j] - centre[j], hi[j] - centre[j]
-        c = np.stack([g_lo * r_lo, g_lo * r_hi, g_hi * r_lo, g_hi * r_hi])
+        with np.errstate(invalid="ignore"):
+            c = np.stack([g_lo * r_lo, g_lo * r_hi, g_hi * r_lo, g_hi * r_hi])
+        c = np.nan_to_num(c, nan=0.0, posinf=np.inf, neginf=-np.inf)  # inf * 0: a zero-width side adds nothing
         mv_lo, mv_hi = mv_lo + c.min(axis=0), mv_hi + c.max(axis=0)
     return np.maximum(nat_lo, mv_lo), np.minimum(nat_hi, mv_hi)
 

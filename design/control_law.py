@@ -16,6 +16,7 @@ Both share one state layout and one init, so the C API is the same for both.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import casadi as ca
@@ -78,7 +79,7 @@ def _bits(*flags: tuple[ca.SX, int]) -> ca.SX:
     return total
 
 
-def _finite(v: ca.SX, limit: float = 1.7e308) -> ca.SX:
+def _finite(v: ca.SX, limit: float = sys.float_info.max) -> ca.SX:
     # NaN fails every comparison, so this is false for NaN and +/-Inf; CasADi's
     # generated C keeps it (it folds x == x, not fabs(x) <= limit).
     return ca.fabs(v) <= limit

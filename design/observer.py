@@ -77,7 +77,7 @@ def design_gains(rho: float, margin: float = 1.5) -> tuple[float, float]:
     """Gains from a bound rho by Levant's rule with L = margin * rho.
 
     k1 = 1.5 sqrt(L), k2 = 1.1 L. With margin >= 1 this meets k2 > rho;
-    raise margin when k1 must also meet eq. (13) (it needs L >= about 3.7 rho).
+    raise margin when k1 must also meet eq. (13): 2.25 L > 1.96 (1.1 L + rho) needs L > 20.85 rho.
     """
     if not math.isfinite(rho) or rho <= 0:
         raise ValueError(f"rho = {rho!r} m/s^4: allowed range is (0, inf)")

@@ -179,7 +179,7 @@ def _build(cls: type, table: Any, prefix: str) -> Any:
             kwargs[f.name] = value
         elif f.type in ("Residual",):
             kwargs[f.name] = _build(Residual, value, name)
-        elif isinstance(value, list) or str(f.type).startswith("tuple"):
+        elif str(f.type).startswith("tuple"):
             if not isinstance(value, list) or not value:
                 raise ValueError(f"{name} = {value!r}: expected a non-empty list of numbers")
             kwargs[f.name] = tuple(_check_number(f"{name}[{i}]", x, meta) for i, x in enumerate(value))

@@ -102,7 +102,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][0]=w[0];
   w[1]=arg[0]? arg[0][0] : 0;
   w[2]=casadi_fabs(w[1]);
-  w[3]=1.6999999999999999e+308;
+  w[3]=1.7976931348623157e+308;
   w[2]=(w[2]<=w[3]);
   w[4]=5.0000000000000003e-02;
   w[5]=casadi_fmax(w[1],w[4]);
@@ -3503,7 +3503,7 @@ CASADI_SYMBOL_EXPORT int pt3sm_cs_init_work_bytes(casadi_int *sz_arg, casadi_int
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   w[0]=arg[1]? arg[1][0] : 0;
   w[1]=casadi_fabs(w[0]);
-  w[2]=1.6999999999999999e+308;
+  w[2]=1.7976931348623157e+308;
   w[1]=(w[1]<=w[2]);
   w[3]=arg[1]? arg[1][1] : 0;
   w[4]=casadi_fabs(w[3]);

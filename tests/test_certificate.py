@@ -173,8 +173,6 @@ def test_interval_bound_encloses_random_functions(seed: int) -> None:
     assert np.all(b_lo[ok] >= n_lo[ok]) and np.all(b_hi[ok] <= n_hi[ok])
 
 
-@pytest.mark.xfail(strict=True, reason="design/certificate.py interval_bound pairs the j-th NONZERO of the gradient "
-                                       "with the j-th input, which is wrong when the Jacobian is structurally sparse")
 def test_interval_bound_sparse_gradient() -> None:
     x = ca.SX.sym("x", 3)
     f = ca.Function("f", [x], [x[2]])  # df/dx = [0, 0, 1]: one nonzero, at column 2
@@ -185,8 +183,6 @@ def test_interval_bound_sparse_gradient() -> None:
     assert b_lo[0] <= 0.0 and b_hi[0] >= 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="design/certificate.py interval_bound returns NaN (not an enclosure) when a box "
-                                       "side has zero width and the gradient enclosure is unbounded (inf * 0)")
 def test_interval_bound_zero_width_side_unbounded_gradient() -> None:
     x = ca.SX.sym("x", 2)
     f = ca.Function("f", [x], [x[0] * x[0] / x[1]])  # d/dx0 = 2 x0 / x1: unbounded while x1 spans 0
@@ -197,8 +193,6 @@ def test_interval_bound_zero_width_side_unbounded_gradient() -> None:
     assert not np.isnan(b_lo[0]) and not np.isnan(b_hi[0])
 
 
-@pytest.mark.xfail(strict=True, reason="design/certificate.py interval_eval does not support CasADi OP_INV, which "
-                                       "CasADi emits for 1/x, so the rational 1/(1 + x^2) is rejected")
 def test_interval_eval_reciprocal() -> None:
     x = ca.SX.sym("x")
     f = ca.Function("g", [x], [1 / (1 + x**2)])

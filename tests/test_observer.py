@@ -67,11 +67,11 @@ def test_design_gains_k1_condition_threshold() -> None:
         assert not observer.check_gains(*observer.design_gains(rho, 0.99 * threshold), rho).k1_ok
 
 
-@pytest.mark.xfail(strict=True, reason="design/observer.py design_gains docstring: 'it needs L >= about 3.7 rho' "
-                                       "for k1 to meet eq. (13); the condition actually needs L > 20.85 rho")
 def test_design_gains_docstring_claim() -> None:
+    # design_gains docstring: k1 meets eq. (13) for L > 20.85 rho (2.25 L > 1.96 (1.1 L + rho), by hand).
     rho = 1100.0
-    assert observer.check_gains(*observer.design_gains(rho, 3.7), rho).k1_ok
+    assert observer.check_gains(*observer.design_gains(rho, 20.9), rho).k1_ok
+    assert not observer.check_gains(*observer.design_gains(rho, 20.8), rho).k1_ok
 
 
 @pytest.mark.parametrize("rho,margin", [(0.0, 1.5), (-5.0, 1.5), (math.nan, 1.5), (100.0, 0.5), (100.0, math.inf)])

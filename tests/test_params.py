@@ -176,8 +176,6 @@ def test_non_numeric(doc: dict[str, Any], value: Any) -> None:
     _raises(doc, "plant.M", repr(value))
 
 
-@pytest.mark.xfail(strict=True, reason="design/params.py _build: any list value is accepted as a tuple, even for a "
-                                       "scalar field such as plant.M, so Plant(M=(3.4,)) is built without error")
 def test_list_for_scalar_field(doc: dict[str, Any]) -> None:
     doc["plant"]["M"] = [3.4]
     _raises(doc, "plant.M", "[3.4]")

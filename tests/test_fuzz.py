@@ -1,0 +1,158 @@
+"""Property-based fuzzing of the compiled C step (issue 5).
+
+Hypothesis draws batches of records (random, extreme, NaN/Inf, denormals, and
+sequences with bad samples between good ones); a small C driver replays each
+batch through ``pt3sm_step``/``ism3_step``, built twice: normally and with
+AddressSanitizer + UndefinedBehaviorSanitizer (any report aborts the driver).
+The oracle for the status bits is written here from the parameter file's
+[guard] limits, independently of the code under test.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from codegen import build
+from design import control_law as cl
+from design import params
+
+ROOT = Path(__file__).resolve().parents[1]
+P = params.load()
+G = P.guard
+NX = len(cl.STATE_NAMES)
+BATCH = 1000  # records per hypothesis example
+EXAMPLES = 110  # x BATCH >= 100,000 inputs per build
+SANITIZE = ("-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
+FAULT_BITS = (cl.STATUS_MEAS_NONFINITE | cl.STATUS_PRESSURE_BAND | cl.STATUS_STROKE | cl.STATUS_MEAS_RANGE
+              | cl.STATUS_REF_INVALID | cl.STATUS_FALLBACK)
+SPECIAL = [np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+           -1.7976931348623157e308, 1e300, -1e300]
+
+
+def _driver(sanitize: bool) -> Path:
+    cc = "gcc"
+    if shutil.which(cc) is None:
+        pytest.skip("gcc not installed")
+    out = ROOT / "build" / "fuzz" / ("driver_asan" if sanitize else "driver")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    gen = ROOT / "generated"
+    flags = SANITIZE if sanitize else ("-O2",)
+    srcs = [ROOT / "tests" / "fuzz" / "driver.c", gen / "pt3sm.c", gen / "ism3.c"]
+    build.run([cc, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", *flags, f"-I{gen}", *srcs, "-lm", "-o", out])
+    return out
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["normal", "asan-ubsan"])
+def driver(request: pytest.FixtureRequest) -> Path:
+    return _driver(request.param)
+
+
+def replay(exe: Path, records: np.ndarray) -> np.ndarray:
+    proc = subprocess.run([str(exe)], input=records.astype("<f8").tobytes(), capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode()[-3000:]
+    return np.frombuffer(proc.stdout, dtype="<f8").reshape(-1, 2 + NX)
+
+
+def expected_faults(meas: np.ndarray, ref: np.ndarray) -> int:
+    """Fault bits the guard must raise for one sample (from the [guard] table)."""
+    bits = 0
+    if not np.all(np.isfinite(meas)):
+        bits |= cl.STATUS_MEAS_NONFINITE
+    else:
+        if not (G.p_lo <= meas[0] <= G.p_hi and G.p_lo <= meas[1] <= G.p_hi):
+            bits |= cl.STATUS_PRESSURE_BAND
+        if not abs(meas[3]) <= P.plant.y_stop:
+            bits |= cl.STATUS_STROKE
+        if not (abs(meas[2]) <= G.v_abs and abs(meas[4]) <= G.a_abs):
+            bits |= cl.STATUS_MEAS_RANGE
+    lim = (G.y_ref_abs, G.dy_ref_abs, G.ddy_ref_abs, G.dddy_ref_abs)
+    if not all(abs(r) <= m for r, m in zip(ref, lim, strict=True)):
+        bits |= cl.STATUS_REF_INVALID
+    if bits:
+        bits |= cl.STATUS_FALLBACK
+    return bits
+
+
+def good_sample(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    meas = np.array([rng.uniform(1.2e5, 6.8e5), rng.uniform(1.2e5, 6.8e5), rng.uniform(-0.5, 0.5),
+                     rng.uniform(-0.06, 0.06), rng.uniform(-50, 50)])
+    w = 1.0
+    t = rng.uniform(0, 10)
+    ref = 0.04 * np.array([np.sin(w * t), w * np.cos(w * t), -(w**2) * np.sin(w * t), -(w**3) * np.cos(w * t)])
+    return meas, ref
+
+
+bad_value = st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True))
+
+
+@st.composite
+def batches(draw: st.DrawFn) -> np.ndarray:
+    """BATCH records: init, then steps mixing good samples with corrupted fields."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    ism = draw(st.booleans())
+    n_bad = draw(st.integers(0, 40))
+    corrupt = draw(st.lists(st.tuples(st.integers(1, BATCH - 1), st.integers(0, 8), bad_value),
+                            min_size=n_bad, max_size=n_bad))
+    t_F = draw(st.one_of(st.floats(0.05, 10.0), st.sampled_from([np.nan, np.inf, -1.0, 0.0, 100.0])))
+    clamp_at = draw(st.one_of(st.none(), st.integers(1, BATCH - 1)))
+    rng = np.random.default_rng(seed)
+    rec = np.zeros((BATCH, 11))
+    for k in range(BATCH):
+        meas, ref = good_sample(rng)
+        rec[k] = [10 * ism + (0 if k == 0 else 1), t_F, *meas, *ref]
+    # Fully random samples (uniform over huge ranges) in between as well.
+    wild = rng.integers(1, BATCH, size=20)
+    rec[wild, 2:] = rng.standard_normal((20, 9)) * 10.0 ** rng.integers(-3, 7, size=(20, 9))
+    for k, field, value in corrupt:
+        rec[k, 2 + field] = value
+    if clamp_at is not None:  # push the time counter to its bound: it must saturate, not overflow
+        rec[clamp_at, 0] = 10 * ism + 2
+        rec[clamp_at, 1] = cl.T_CLAMP - 0.0025
+    return rec
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                        HealthCheck.data_too_large])
+@given(rec=batches())
+def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
+    out = replay(driver, rec)
+    assert out.shape == (BATCH, 2 + NX)
+    u, status, x = out[:, 0], out[:, 1].astype(np.int64), out[:, 2:]
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= P.domain.u_max)
+    assert np.all(np.isfinite(x)), "controller state took a non-finite value"
+    for k in range(1, BATCH):
+        op = int(rec[k, 0]) % 10
+        if op != 1:
+            continue
+        meas, ref = rec[k, 2:7], rec[k, 7:11]
+        want = expected_faults(meas, ref)
+        assert int(status[k]) & FAULT_BITS == want, (k, meas, ref, int(status[k]))
+        if want:
+            assert u[k] == 0.0
+            prev = x[k - 1]
+            np.testing.assert_array_equal(x[k, [4, 5, 8, 9]], prev[[4, 5, 8, 9]])  # observer and y_ref held
+            assert x[k, 6] == 0.0
+        assert x[k, 0] <= cl.T_CLAMP
+    # Recovery: every good sample after a bad one is served by the law again.
+    good = [k for k in range(1, BATCH) if int(rec[k, 0]) % 10 == 1 and expected_faults(rec[k, 2:7], rec[k, 7:11]) == 0]
+    assert all(int(status[k]) & cl.STATUS_FALLBACK == 0 for k in good)
+
+
+def test_time_counter_clamps(driver: Path) -> None:
+    rng = np.random.default_rng(3)
+    rec = np.zeros((10, 11))
+    for k in range(10):
+        meas, ref = good_sample(rng)
+        rec[k] = [0 if k == 0 else 1, 2.0, *meas, *ref]
+    rec[1, :2] = [2, cl.T_CLAMP - 0.0025]
+    out = replay(driver, rec)
+    t = out[:, 2]
+    assert t[-1] == cl.T_CLAMP
+    assert int(out[-1, 1]) & cl.STATUS_TIME_CLAMP
