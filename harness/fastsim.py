@@ -3,21 +3,26 @@
 One sample of the closed loop (sensors, controller step, fixed-step integration of the truth plant
 over the 1 ms hold, in-loop metric accumulators) is a CasADi SX Function. ``mapaccum`` chains it
 over a decimation block and again over the run, the controller's ``init`` is composed in front, and
-the whole run is code-generated to C, compiled with ``gcc -O2`` into ``build/fastsim/<hash>/`` and
-loaded with :func:`casadi.external`. One call from Python simulates one run.
+the whole run is code-generated to C, compiled with gcc (:data:`DEFAULT_FLAGS`) into
+``build/fastsim/<hash of the source>/`` and called through ctypes on CasADi's C API (casadi.external
+would convert the inputs to DM, which costs more than the run). One call from Python simulates one run.
 
 Everything that varies inside a campaign is a runtime input (see :data:`PARAM_NAMES`): the truth
 plant spread, t_F, the reference, the force, the quantisation step, the differentiator bound and the
-initial pressures; the per-sample sensor noise is an input array (:data:`NOISE_NAMES`). What changes
+initial pressures; the per-sample sensor noise is an input array (:data:`NOISE_NAMES`). The sines
+of the reference and of the force are advanced by exact rotations inside the loop. What changes
 the generated code is a :class:`Config`: controller kind, valve, sensor path, run length, decimation
 and the integrator sub-step.
 
-Integrator: classical RK4 with ``substeps`` steps per sample (input held, F_ext evaluated at the
-stage times). RK4 rather than an implicit scheme because the only stiff parts of the truth plant
-are the end stops (c_stop / M ~ 6e3 1/s, reached only by failed runs) and the ISO valve's square
-root at p -> p_s, whose finite-time approach an explicit step overshoots by only ~(h k)^2 ~ Pa;
-the measured closed-loop accuracy against the CVODES reference is in ``tests/test_fastsim.py``
-and ``python -m harness.bench_sim``.
+Integrator: classical RK4, ``substeps`` = 2 steps per sample (h = 0.5 ms; input held, F_ext at the
+stage times). Measured closed-loop position difference to the CVODES reference (proposed controller,
+paper experiments, 5 s): 2.9e-7 m with 1 step, 1.9e-8 m with 2, 4 or 8 (the reference's own floor),
+for both the poly and the ISO valve. No implicit scheme is needed: the pressure dynamics are mild
+(pneumatic spring ~150 rad/s, h lambda ~ 0.07), and the ISO square root at p -> p_s only makes an
+explicit step overshoot the supply pressure by ~(h k)^2 ~ 1 Pa. The stiff part is the end stops
+(eigenvalues down to ~ -7e3 1/s for M = 2.7 kg): h = 0.5 ms is at RK4's stability edge there, so a
+run that hits the stop may blow up; it is then a failure anyway (``y_absmax`` keeps the largest
+finite |y|, ``n_nonfinite`` counts the rest).
 """
 
 from __future__ import annotations
@@ -55,9 +60,9 @@ PARAM_NAMES = SPREAD_NAMES + (
     "p0_P",        # Pa
 )
 NOISE_NAMES = ("y_noise", "p_N_noise", "p_P_noise")  # additive per-sample noise [m, Pa, Pa]; levant sensors only
-# Parameters the generated code reads; the reference and the force enter as per-sample arrays
-# (computed in numpy: no sin() in the loop, and any profile can be passed).
-C_PARAM_NAMES = SPREAD_NAMES + ("t_F", "y_quant", "L", "p0_N", "p0_P")
+# Sines of the reference and the force, advanced by an exact rotation each sample (no sin() in the
+# loop, and no per-sample arrays to build in numpy: both cost as much as the simulation itself).
+PHASOR_NAMES = ("sin_ref", "cos_ref", "sin_F", "cos_F")
 PLANT_NAMES = ("p_N", "p_P", "v", "y")
 DIFF_NAMES = ("z0", "z1", "z2")  # Levant differentiator state (m, m/s, m/s^2)
 # In-loop metric accumulators (every sample, independent of the recording decimation).
@@ -73,7 +78,8 @@ def state_names() -> tuple[str, ...]:
 
     Built from ``control_law.STATE_NAMES`` each call: the controller's layout may grow.
     """
-    return PLANT_NAMES + tuple("c_" + n for n in control_law.STATE_NAMES) + DIFF_NAMES + ("k",) + ACC_NAMES
+    return (PLANT_NAMES + tuple("c_" + n for n in control_law.STATE_NAMES) + DIFF_NAMES + ("k",) + PHASOR_NAMES
+            + ACC_NAMES)
 
 
 def rec_names() -> tuple[str, ...]:
@@ -142,9 +148,17 @@ def n_force(cfg: Config) -> int:
     return 2 * cfg.substeps + 1
 
 
+def c_param_names(cfg: Config) -> tuple[str, ...]:
+    """Parameters the generated code reads: the spread, init and sensor settings, and the phasors'
+    amplitudes and rotations (cos, sin of omega Ts) and the force's stage offsets (cos, sin of omega tau_j)."""
+    stages = tuple(f"F_tau_{cs}{j}" for j in range(1, n_force(cfg)) for cs in "cs")
+    return (SPREAD_NAMES + ("t_F", "y_quant", "L", "p0_N", "p0_P", "ref_amp", "ref_omega", "ref_offset", "ref_rot_c",
+                            "ref_rot_s", "F_amp", "F_rot_c", "F_rot_s") + stages)
+
+
 def input_names(cfg: Config) -> tuple[str, ...]:
     """Rows of the per-sample input array of the generated code."""
-    return NOISE_NAMES + control_law.REF_NAMES + tuple(f"F_{j}" for j in range(n_force(cfg)))
+    return NOISE_NAMES
 
 
 def _sense(params: Params, cfg: Config, P: dict[str, ca.SX], x: ca.SX, zd: ca.SX, noise: ca.SX, F: ca.SX,
@@ -209,8 +223,8 @@ class Functions:
 def build(params: Params, cfg: Config) -> Functions:
     """Build the per-sample Function and the whole-run Function ``run(p, W) -> (X_final, REC)``.
 
-    ``p``: :data:`C_PARAM_NAMES`; ``W``: len(input_names(cfg)) x n_samples (noise, reference, force
-    at the stage times); ``X_final``: :func:`state_names`; ``REC``: :func:`rec_names` x
+    ``p``: :func:`c_param_names`; ``W``: len(input_names(cfg)) x n_samples (the sensor noise);
+    ``X_final``: :func:`state_names`; ``REC``: :func:`rec_names` x
     (n_samples / decimation), the first sample of each decimation block.
     """
     ctrl = control_law.build(params, cfg.kind)  # rebuilt every time: the controller may change
@@ -222,16 +236,24 @@ def build(params: Params, cfg: Config) -> Functions:
     nw = len(input_names(cfg))
     ia = {n: names.index(n) for n in ACC_NAMES}
 
-    p = ca.SX.sym("p", len(C_PARAM_NAMES))
-    P = {n: p[i] for i, n in enumerate(C_PARAM_NAMES)}
+    cpn = c_param_names(cfg)
+    p = ca.SX.sym("p", len(cpn))
+    P = {n: p[i] for i, n in enumerate(cpn)}
     spread = {n: P[n] for n in SPREAD_NAMES}
     X = ca.SX.sym("X", nx)
     w = ca.SX.sym("w", nw)
     x, c, zd, k = X[0:4], X[4:4 + nc], X[4 + nc:7 + nc], X[7 + nc]
+    sR, cR, sF, cF = (X[names.index(n)] for n in PHASOR_NAMES)
     A = {n: X[ia[n]] for n in ACC_NAMES}
     t = k * Ts
-    nn = len(NOISE_NAMES)
-    noise, ref, F = w[0:nn], w[nn:nn + nr], w[nn + nr:]
+    noise = w
+    a_r, om_r = P["ref_amp"], P["ref_omega"]
+    ref = ca.vertcat(P["ref_offset"] + a_r * sR, a_r * om_r * cR, -a_r * om_r**2 * sR, -a_r * om_r**3 * cR)
+    assert ref.numel() == nr
+    F = [P["F_amp"] * sF] + [P["F_amp"] * (sF * P[f"F_tau_c{j}"] + cF * P[f"F_tau_s{j}"])
+                             for j in range(1, n_force(cfg))]
+    phasors_next = [sR * P["ref_rot_c"] + cR * P["ref_rot_s"], cR * P["ref_rot_c"] - sR * P["ref_rot_s"],
+                    sF * P["F_rot_c"] + cF * P["F_rot_s"], cF * P["F_rot_c"] - sF * P["F_rot_s"]]
 
     meas, zd_next = _sense(params, cfg, P, x, zd, noise, F[0], spread)
     assert meas.numel() == nm
@@ -267,10 +289,11 @@ def build(params: Params, cfg: Config) -> Functions:
         "xs_tF_norm": ca.if_else(at_tf, xs_norm, A["xs_tF_norm"]),
         "p_min": ca.fmin(A["p_min"], ca.fmin(x[0], x[1])),
         "p_max": ca.fmax(A["p_max"], ca.fmax(x[0], x[1])),
-        "y_absmax": ca.fmax(A["y_absmax"], ca.fabs(x_next[3])),
+        # why not fmax: keep the largest *finite* |y|, so a run that blows up after hitting the stop says so
+        "y_absmax": ca.if_else(ca.fabs(x_next[3]) > A["y_absmax"], ca.fabs(x_next[3]), A["y_absmax"]),
         "n_nonfinite": A["n_nonfinite"] + ca.if_else(finite, 0.0, 1.0),
     }
-    X_next = ca.vertcat(x_next, c_next, zd_next, k + 1, *[acc[n] for n in ACC_NAMES])
+    X_next = ca.vertcat(x_next, c_next, zd_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
     rec = ca.vertcat(t, x, u, meas, ref, diag)
     # cse: the RK4 stages share subexpressions (e.g. the force at t + h/2) that SX does not merge itself.
     step = ca.Function("fastsim_step", [X, p, w], [X_next, rec], ["X", "p", "w"], ["X_next", "rec"], {"cse": True})
@@ -287,14 +310,16 @@ def build(params: Params, cfg: Config) -> Functions:
     pm = ca.MX.sym("p", p.numel())
     W = ca.MX.sym("W", nw, cfg.n_samples)
     x0s, w0 = ca.SX.sym("x0", 4), ca.SX.sym("w0", nw)
-    m0, _ = _sense(params, cfg, P, x0s, ca.vertcat(x0s[3], 0, 0), w0[0:nn], w0[nn + nr], spread)
+    m0, _ = _sense(params, cfg, P, x0s, ca.vertcat(x0s[3], 0, 0), w0, ca.SX(0), spread)
     first = ca.Function("fastsim_first", [x0s, p, w0], [m0])
-    x0 = ca.vertcat(pm[C_PARAM_NAMES.index("p0_N")], pm[C_PARAM_NAMES.index("p0_P")], 0, 0)
+    x0 = ca.vertcat(pm[cpn.index("p0_N")], pm[cpn.index("p0_P")], 0, 0)
     meas0 = first(x0, pm, W[:, 0])
-    c0 = ctrl.init(pm[C_PARAM_NAMES.index("t_F")], meas0, W[nn:nn + nr, 0])[0]
+    a0, om0 = pm[cpn.index("ref_amp")], pm[cpn.index("ref_omega")]
+    ref0 = ca.vertcat(pm[cpn.index("ref_offset")], a0 * om0, 0, -a0 * om0**3)  # the reference at t = 0
+    c0 = ctrl.init(pm[cpn.index("t_F")], meas0, ref0)[0]
     acc0 = {n: 0.0 for n in ACC_NAMES}
     acc0.update(p_min=np.inf, p_max=-np.inf)
-    X0 = ca.vertcat(x0, c0, ca.vertcat(x0[3], 0, 0), 0, *[acc0[n] for n in ACC_NAMES])
+    X0 = ca.vertcat(x0, c0, ca.vertcat(x0[3], 0, 0), 0, 0, 1, 0, 1, *[acc0[n] for n in ACC_NAMES])
     Xall, REC = outer(X0, pm, W)
     run = ca.Function("fastsim_run", [pm, W], [Xall[:, -1], REC], ["p", "W"], ["X_final", "rec"])
     return Functions(step=step, run=run, n_state=nx, n_rec=rec.numel())
@@ -303,8 +328,9 @@ def build(params: Params, cfg: Config) -> Functions:
 # libm's fmax/fmin are out-of-line calls (~280 per sample) and drop NaN; these inline and propagate it.
 _FMAX_FMIN_PATCH = (("return fmax(x, y);", "return (x > y || x != x) ? x : y;"),
                     ("return fmin(x, y);", "return (x < y || x != x) ? x : y;"))
-# -fno-semantic-interposition lets gcc inline the generated helpers (casadi_sq, ...) in a -fPIC library.
-DEFAULT_FLAGS = ("-O2", "-fno-semantic-interposition")
+# -fno-semantic-interposition lets gcc inline the generated helpers (casadi_sq, ...) in a -fPIC library;
+# -fno-math-errno inlines sqrt (NaN semantics unchanged). No -march=native: a shared cache may serve other CPUs.
+DEFAULT_FLAGS = ("-O3", "-fno-semantic-interposition", "-fno-math-errno")
 
 
 @dataclass(frozen=True)
@@ -353,7 +379,7 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
                    check=True, capture_output=True, text=True)
     os.replace(tmp_lib, lib)
     meta = Meta(config=asdict(cfg), Ts=params.controller.Ts, state_names=list(state_names()),
-                rec_names=list(rec_names()), param_names=list(C_PARAM_NAMES), noise_names=list(input_names(cfg)),
+                rec_names=list(rec_names()), param_names=list(c_param_names(cfg)), noise_names=list(input_names(cfg)),
                 source_hash=key, lib=str(lib))
     meta_path.write_text(json.dumps(asdict(meta), indent=1))
     return lib
@@ -422,8 +448,10 @@ class FastSim:
         self.Ts = float(meta["Ts"])
         self.state_names = tuple(meta["state_names"])
         self.rec_names = tuple(meta["rec_names"])
-        if tuple(meta["param_names"]) != C_PARAM_NAMES or tuple(meta["noise_names"]) != input_names(self.config):
+        if (tuple(meta["param_names"]) != c_param_names(self.config)
+                or tuple(meta["noise_names"]) != input_names(self.config)):
             raise ValueError(f"{lib}: built for another input layout; rebuild it")
+        self._zeros: np.ndarray | None = None
         self._bind(lib)
 
     def _bind(self, lib: Path) -> None:
@@ -455,12 +483,12 @@ class FastSim:
         dll.fastsim_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
         dll.fastsim_run.restype = ctypes.c_int
 
-    def call(self, pc: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Call the generated function on (C parameters, per-sample array nw x n): (X_final, REC n_rec x m)."""
+    def call(self, pc: np.ndarray, Wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Call the generated function on (C parameters, n x nw inputs): (X_final, REC n_rec x m)."""
         pc = np.ascontiguousarray(pc, dtype=float)
-        Wt = np.ascontiguousarray(np.asarray(W, dtype=float).T)  # column-major nw x n is row-major n x nw
+        Wt = np.ascontiguousarray(Wt, dtype=float)  # row-major n x nw is the column-major nw x n it reads
         if pc.size != self._in_shapes[0][0] or Wt.shape != self._in_shapes[1][::-1]:
-            raise ValueError(f"inputs {pc.shape}, {W.shape}: expected {self._in_shapes}")
+            raise ValueError(f"inputs {pc.shape}, {Wt.shape}: expected {self._in_shapes}")
         Xf = np.zeros(self._out_shapes[0][0])
         REC = np.zeros(self._out_shapes[1][::-1])
         self._arg[0], self._arg[1] = pc.ctypes.data, Wt.ctypes.data
@@ -484,31 +512,35 @@ class FastSim:
         return self.config.n_samples * self.Ts
 
     def inputs(self, p: np.ndarray, noise: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The generated code's inputs (C parameters, per-sample array) for ``p`` (:data:`PARAM_NAMES`)."""
+        """The generated code's inputs for ``p`` (:data:`PARAM_NAMES`): C parameters, (n x nw) array.
+
+        Rows of the array are samples, columns :func:`input_names`.
+        """
         p = np.asarray(p, dtype=float).ravel()
         if p.size != len(PARAM_NAMES):
             raise ValueError(f"p has {p.size} entries: expected {len(PARAM_NAMES)} ({', '.join(PARAM_NAMES)})")
         cfg = self.config
         n = cfg.n_samples
         if noise is None:
-            noise = np.zeros((n, len(NOISE_NAMES)))
+            if self._zeros is None:
+                self._zeros = np.zeros((n, len(NOISE_NAMES)))
+            noise = self._zeros
         noise = np.asarray(noise, dtype=float)
         if noise.shape != (n, len(NOISE_NAMES)):
             raise ValueError(f"noise shape {noise.shape}: expected {(n, len(NOISE_NAMES))}")
         P = dict(zip(PARAM_NAMES, p, strict=True))
-        t = np.arange(n) * self.Ts
-        a, om = P["ref_amp"], P["ref_omega"]
-        s, c = np.sin(om * t), np.cos(om * t)
-        ref = np.stack([P["ref_offset"] + a * s, a * om * c, -a * om**2 * s, -a * om**3 * c], axis=1)
-        tau = np.arange(n_force(cfg)) * (self.Ts / cfg.substeps / 2.0)
-        F = P["F_amp"] * np.sin(P["F_omega"] * (t[:, None] + tau[None, :]))
-        W = np.concatenate([noise, ref, F], axis=1).T
-        return np.array([P[k] for k in C_PARAM_NAMES]), W
+        Ts = self.Ts
+        P.update(ref_rot_c=np.cos(P["ref_omega"] * Ts), ref_rot_s=np.sin(P["ref_omega"] * Ts),
+                 F_rot_c=np.cos(P["F_omega"] * Ts), F_rot_s=np.sin(P["F_omega"] * Ts))
+        for j in range(1, n_force(cfg)):
+            tau = j * Ts / cfg.substeps / 2.0
+            P[f"F_tau_c{j}"], P[f"F_tau_s{j}"] = np.cos(P["F_omega"] * tau), np.sin(P["F_omega"] * tau)
+        return np.array([P[k] for k in c_param_names(cfg)]), noise
 
     def run(self, p: np.ndarray, noise: np.ndarray | None = None) -> FastRun:
         """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`) and ``noise`` (n_samples x 3)."""
-        pc, W = self.inputs(p, noise)
-        Xf, REC = self.call(pc, W)
+        pc, Wt = self.inputs(p, noise)
+        Xf, REC = self.call(pc, Wt)
         return FastRun(rec=REC.T, final=Xf, rec_names=self.rec_names,
                        state_names=self.state_names, Ts=self.Ts, t_F=float(p[PARAM_NAMES.index("t_F")]))
 

@@ -1,0 +1,163 @@
+"""Benchmark of three closed-loop simulators on one paper experiment (``python -m harness.bench_sim``).
+
+1. ``fast``: the compiled simulator (harness.fastsim), one C call per run;
+2. ``reference``: harness.simulate.simulate (CVODES, RTOL/ATOL of the harness, per-sample reset);
+3. ``scipy``: what a user writes first: per-sample ``scipy.integrate.solve_ivp`` (RK45) on the numeric
+   truth rhs (a CasADi Function called from Python) with the CasADi controller step.
+
+Experiment: proposed controller, poly valve, y_ref = 0.04 sin t, F_ext = 500 sin(0.5 t), t_F = 2 s,
+ideal sensors, 20 s. Reported: median wall time, simulated seconds per wall second, ratios, the
+maximum position difference to the reference, and the peak resident memory of the process doing
+the runs (each simulator runs in its own fresh process; "delta" is over the same process after
+imports and set-up, before the first timed run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SIMULATORS = ("fast", "reference", "scipy")
+SCIPY_RTOL = 1e-6  # solve_ivp tolerances a first-time user picks (defaults are 1e-3 / 1e-6)
+SCIPY_ATOL = 1e-9
+
+
+def _maxrss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def _scipy_run(params, duration: float):  # noqa: ANN202 - returns (t, y) arrays
+    """Per-sample solve_ivp with the numeric rhs; the controller is the CasADi step (not compiled)."""
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    from design.plant import truth_rhs
+    from harness import simulate as sim
+
+    x_s, u_s, F_s = ca.SX.sym("x", 4), ca.SX.sym("u"), ca.SX.sym("F")
+    rhs = ca.Function("rhs", [x_s, u_s, F_s], [truth_rhs(params, x_s, u_s, F_s, "poly")])
+    ctrl = sim.SymbolicController(params, "proposed")
+    Ts = params.controller.Ts
+    n = int(round(duration / Ts))
+    force, ref = sim.PAPER_FORCE, sim.SINE
+    p0 = sim.leak_equilibrium(params, "poly")
+    x = np.array([p0, p0, 0.0, 0.0])
+    ys = np.zeros(n)
+    for k in range(n):
+        t = k * Ts
+        a = float(rhs(x, 0.0, force.value(t))[2])
+        meas = np.array([x[0], x[1], x[2], x[3], a])
+        r = ref(t)
+        if k == 0:
+            ctrl.init(2.0, meas, r)
+        u, _ = ctrl.step(meas, r)
+        ys[k] = x[3]
+        sol = solve_ivp(lambda tt, xx, u=u: np.asarray(rhs(xx, u, force.value(tt))).ravel(), (t, t + Ts), x,
+                        method="RK45", rtol=SCIPY_RTOL, atol=SCIPY_ATOL)
+        x = sol.y[:, -1]
+    return np.arange(n) * Ts, ys
+
+
+def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
+    """Time ``repeats`` runs of simulator ``name`` in this process; save the last trajectory to ``out``."""
+    from design.params import load
+    from harness import fastsim as fs
+    from harness import simulate as sim
+
+    params = load()
+    Ts = params.controller.Ts
+    n = int(round(duration / Ts))
+    info: dict = {"name": name, "repeats": repeats}
+    if name == "fast":
+        t0 = time.perf_counter()
+        fsim = fs.FastSim.load(params, fs.Config(kind="proposed", valve="poly", n_samples=n, decimation=1))
+        info["build_s"] = time.perf_counter() - t0  # generation + gcc, or cache hit
+        p = fs.default_inputs(params, t_F=2.0)
+
+        def once() -> np.ndarray:
+            return fsim.run(p).y
+    elif name == "reference":
+        def once() -> np.ndarray:
+            return sim.simulate(params, sim.SymbolicController(params, "proposed"), t_F=2.0, duration=duration,
+                                reference=sim.SINE, valve="poly").x[:, 3]
+    elif name == "scipy":
+        def once() -> np.ndarray:
+            return _scipy_run(params, duration)[1]
+    else:
+        raise ValueError(f"simulator {name!r}: allowed are {SIMULATORS}")
+    info["rss_setup_mb"] = _maxrss_mb()
+    times = []
+    y = np.zeros(n)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        y = once()
+        times.append(time.perf_counter() - t0)
+    info["times_s"] = times
+    info["median_s"] = float(np.median(times))
+    info["rss_peak_mb"] = _maxrss_mb()
+    info["duration"] = duration
+    np.save(out, y)
+    return info
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
+    ap.add_argument("--fast-repeats", type=int, default=21)
+    ap.add_argument("--reference-repeats", type=int, default=3)
+    ap.add_argument("--scipy-repeats", type=int, default=1)
+    ap.add_argument("--only", choices=SIMULATORS, nargs="*", default=list(SIMULATORS))
+    ap.add_argument("--one", choices=SIMULATORS, help=argparse.SUPPRESS)  # internal: run in a child process
+    ap.add_argument("--repeats", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--out", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.one:
+        info = run_one(args.one, args.duration, args.repeats, args.out)
+        print(json.dumps(info))
+        return 0
+
+    repeats = {"fast": args.fast_repeats, "reference": args.reference_repeats, "scipy": args.scipy_repeats}
+    order = ["reference"] + [s for s in args.only if s != "reference"]  # the reference is the accuracy yardstick
+    results: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in order:
+            out = Path(tmp, f"{name}.npy")
+            print(f"running {name} x {repeats[name]} ...", file=sys.stderr, flush=True)
+            cp = subprocess.run([sys.executable, "-m", "harness.bench_sim", "--one", name, "--duration",
+                                 str(args.duration), "--repeats", str(repeats[name]), "--out", str(out)],
+                                check=True, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+            results[name] = json.loads(cp.stdout.strip().splitlines()[-1])
+            results[name]["y"] = np.load(out)
+    y_ref = results["reference"]["y"]
+    t_ref = results["reference"]["median_s"]
+    print(f"\nOne paper experiment: proposed, poly valve, 0.04 sin t, 500 sin(0.5 t) N, t_F = 2 s, "
+          f"{args.duration:g} s simulated; medians.")
+    hdr = (f"{'simulator':<11}{'runs':>5}{'median [s]':>12}{'sim s / wall s':>16}{'vs reference':>14}"
+           f"{'vs scipy':>10}{'max|dy| [m]':>13}{'peak RSS [MB]':>15}{'delta [MB]':>12}")
+    print(hdr)
+    print("-" * len(hdr))
+    t_scipy = results.get("scipy", {}).get("median_s")
+    for name in order:
+        r = results[name]
+        dy = float(np.max(np.abs(r["y"] - y_ref)))
+        vs_scipy = f"{t_scipy / r['median_s']:.1f}x" if t_scipy else "-"
+        print(f"{name:<11}{r['repeats']:>5}{r['median_s']:>12.4f}{args.duration / r['median_s']:>16.1f}"
+              f"{t_ref / r['median_s']:>13.1f}x{vs_scipy:>10}{dy:>13.2e}{r['rss_peak_mb']:>15.1f}"
+              f"{r['rss_peak_mb'] - r['rss_setup_mb']:>12.1f}")
+    if "fast" in results:
+        print(f"\nfast: library build/load {results['fast']['build_s']:.2f} s (cache under build/fastsim/); "
+              f"run times {', '.join(f'{t * 1e3:.1f}' for t in sorted(results['fast']['times_s'])[:5])} ms (best 5)")
+    print(f"scipy: solve_ivp RK45, rtol = {SCIPY_RTOL:g}, atol = {SCIPY_ATOL:g}, one call per 1 ms sample")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
