@@ -34,7 +34,7 @@ def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
-def _scipy_run(params, duration: float):  # noqa: ANN202 - returns (t, y) arrays
+def _scipy_run(params, duration: float) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample solve_ivp with the numeric rhs; the controller is the CasADi step (not compiled)."""
     import casadi as ca
     from scipy.integrate import solve_ivp

@@ -59,7 +59,8 @@ PARAM_NAMES = SPREAD_NAMES + (
     "p0_N",        # Pa   initial chamber pressures (leak equilibrium of the truth valve)
     "p0_P",        # Pa
 )
-NOISE_NAMES = ("y_noise", "p_N_noise", "p_P_noise")  # additive per-sample noise [m, Pa, Pa]; levant sensors only
+# Additive per-sample noise [m, Pa, Pa, m/s, m/s^2]: levant sensors use the first three, noisy all five.
+NOISE_NAMES = ("y_noise", "p_N_noise", "p_P_noise", "v_noise", "a_noise")
 # Sines of the reference and the force, advanced by an exact rotation each sample (no sin() in the
 # loop, and no per-sample arrays to build in numpy: both cost as much as the simulation itself).
 PHASOR_NAMES = ("sin_ref", "cos_ref", "sin_F", "cos_F")
@@ -92,9 +93,11 @@ def rec_names() -> tuple[str, ...]:
 class Config:
     """What the generated code depends on (besides the design parameters baked into the controller).
 
-    ``sensors``: ``"ideal"`` (exact state and dv/dt at the sample) or ``"levant"`` (noisy, quantised
+    ``sensors``: ``"ideal"`` (exact state and dv/dt at the sample), ``"levant"`` (noisy, quantised
     position through the order-2 Levant differentiator, ``diff_substeps`` Euler steps per sample,
-    noisy pressures; as ``harness.simulate.Sensors``). ``decimation``: record every n-th sample.
+    noisy pressures; as ``harness.simulate.Sensors``) or ``"noisy"`` (the ideal measurements with
+    additive noise on every channel and the position quantised: velocity and acceleration sensors).
+    ``decimation``: record every n-th sample.
     """
 
     kind: str = "proposed"
@@ -110,8 +113,8 @@ class Config:
             raise ValueError(f"Config.kind = {self.kind!r}: allowed values are ['proposed', 'ism']")
         if self.valve not in ("poly", "iso"):
             raise ValueError(f"Config.valve = {self.valve!r}: allowed values are ['poly', 'iso']")
-        if self.sensors not in ("ideal", "levant"):
-            raise ValueError(f"Config.sensors = {self.sensors!r}: allowed values are ['ideal', 'levant']")
+        if self.sensors not in ("ideal", "levant", "noisy"):
+            raise ValueError(f"Config.sensors = {self.sensors!r}: allowed values are ['ideal', 'levant', 'noisy']")
         for name in ("n_samples", "decimation", "substeps", "diff_substeps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Config.{name} = {getattr(self, name)!r}: allowed range is [1, inf)")
@@ -164,13 +167,16 @@ def input_names(cfg: Config) -> tuple[str, ...]:
 def _sense(params: Params, cfg: Config, P: dict[str, ca.SX], x: ca.SX, zd: ca.SX, noise: ca.SX, F: ca.SX,
            spread: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
     """Measurement at the sample (force F there) and the differentiator state after it: (meas, zd_next)."""
-    if cfg.sensors == "ideal":
+    if cfg.sensors in ("ideal", "noisy"):
         a = truth_rhs(params, x, 0.0, F, cfg.valve, spread=spread)[2]  # dv/dt does not depend on u
-        return ca.vertcat(x[0], x[1], x[2], x[3], a), zd
+        if cfg.sensors == "ideal":
+            return ca.vertcat(x[0], x[1], x[2], x[3], a), zd
     q = P["y_quant"]
     y = x[3] + noise[0]
     q_safe = ca.if_else(q > 0, q, 1.0)  # why: both if_else branches are evaluated; avoid y/0
     y = ca.if_else(q > 0, q_safe * ca.floor(y / q_safe + 0.5), y)
+    if cfg.sensors == "noisy":
+        return ca.vertcat(x[0] + noise[1], x[1] + noise[2], x[2] + noise[3], y, a + noise[4]), zd
     L = P["L"]
     L13, L23 = L ** (1.0 / 3.0), L ** (2.0 / 3.0)
     h = params.controller.Ts / cfg.diff_substeps
@@ -538,7 +544,7 @@ class FastSim:
         return np.array([P[k] for k in c_param_names(cfg)]), noise
 
     def run(self, p: np.ndarray, noise: np.ndarray | None = None) -> FastRun:
-        """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`) and ``noise`` (n_samples x 3)."""
+        """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`) and ``noise`` (n_samples x 5)."""
         pc, Wt = self.inputs(p, noise)
         Xf, REC = self.call(pc, Wt)
         return FastRun(rec=REC.T, final=Xf, rec_names=self.rec_names,
@@ -549,7 +555,9 @@ def harness_noise(n_samples: int, seed: int, y_noise: float, p_noise: float) -> 
     """The noise sequence ``harness.simulate.Sensors(seed=seed)`` draws, as an (n_samples, 3) array.
 
     Sensors draws one normal for y then two for the pressures at each sample from one Generator,
-    which is the same stream as n_samples x 3 normals in row order.
+    which is the same stream as n_samples x 3 normals in row order. The v and a columns are zero.
     """
     z = np.random.default_rng(seed).standard_normal((n_samples, 3))
-    return z * np.array([y_noise, p_noise, p_noise])
+    out = np.zeros((n_samples, len(NOISE_NAMES)))
+    out[:, :3] = z * np.array([y_noise, p_noise, p_noise])
+    return out

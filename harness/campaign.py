@@ -1,0 +1,500 @@
+"""Monte-Carlo robustness campaign on the compiled fast simulator (``python -m harness.campaign``).
+
+Each run's truth plant, sensors, t_F and reference derive deterministically from ``(seed, index)``
+(:func:`draw`), so a campaign can be resumed or extended: rows already in the output table are
+skipped. Runs go to Dask (a LocalCluster with ``--workers`` single-threaded worker processes, or the
+cluster at ``--scheduler``; same code path), in batches; every worker process loads the compiled
+library itself from its path (casadi Functions are never pickled). With ``--workers 0`` the runs
+execute serially in this process.
+
+Outputs in ``--out``: ``runs.parquet`` (one row per run), ``campaign.json`` (the configuration the
+rows belong to), ``histograms.png``, ``worst_trajectories.png`` and ``summary.md``.
+
+An external cluster's workers must import this repository (``harness``, ``design``) and read the
+library path (``build/fastsim/...``) on a shared file system.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from harness import fastsim as fs
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Truth-plant spread: relative factors on Table I (uniform), except T in K. phi/psi are the published
+# uncertainty of this family of benches (valve-model.md); the rest are plausible manufacturing and
+# operating ranges.
+SPREAD_RANGES: dict[str, tuple[float, float]] = {
+    "M": (0.8, 1.2),
+    "b_v": (0.7, 1.3),
+    "V0": (0.9, 1.1),
+    "S": (0.97, 1.03),
+    "T": (283.0, 303.0),
+    "phi_scale": (0.85, 1.15),
+    "psi_scale": (0.95, 1.05),
+}
+HEAVY_MASS = (17.0, 47.0)  # kg: the group's other bench (valve-model.md), behind --heavy
+Y_NOISE_MAX = 5e-6  # m: position noise std drawn uniformly in [0, this]
+Y_QUANT_CHOICES = (0.0, 1e-6, 5e-6)  # m: position quantisation step
+P_NOISE_MAX = 500.0  # Pa: pressure noise std drawn uniformly in [0, this]
+V_NOISE_MAX = 1e-3  # m/s: velocity sensor noise std ("noisy" sensors), uniform in [0, this]
+A_NOISE_MAX = 0.05  # m/s^2: accelerometer noise std ("noisy" sensors), uniform in [0, this]
+L_RANGE = (1e3, 1e4)  # m/s^3: Levant differentiator bound, log-uniform
+T_F_CHOICES = (1.0, 2.0, 3.0)  # s
+REFERENCES = ("sine", "constant")  # 0.04 sin t, or 0.04 m
+# Failure: max |sigma| after t_F above this. 5 mm is 1/8 of the 40 mm amplitude and ~10x the
+# nominal paper run (0.58 mm, ideal sensors); a run above it no longer "tracks".
+FAIL_MAX_SIGMA = 5e-3  # m
+BATCH = 25  # runs per Dask task: ~0.25 s of work at 10 s per run, amortises the scheduling
+METRIC_COLUMNS = ("sigma_tF", "xs_tF_norm", "max_sigma_after_tF", "max_sigma_after_tF_0.1", "rms_sigma_after_tF",
+                  "total_variation_u", "energy_u2", "time_saturated", "time_phi_floor", "p_min", "p_max",
+                  "y_absmax", "n_nonfinite")
+METRIC_UNITS = {"sigma_tF": "m", "xs_tF_norm": "1 (mixed SI)", "max_sigma_after_tF": "m",
+                "max_sigma_after_tF_0.1": "m", "rms_sigma_after_tF": "m", "total_variation_u": "V",
+                "energy_u2": "V^2 s", "time_saturated": "s", "time_phi_floor": "s", "p_min": "Pa", "p_max": "Pa",
+                "y_absmax": "m", "n_nonfinite": "samples"}
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """What every row of one campaign shares (stored in ``campaign.json``; resuming checks it)."""
+
+    seed: int = 0
+    duration: float = 10.0
+    kind: str = "proposed"
+    valve: str = "iso"
+    sensors: str = "noisy"
+    heavy: bool = False
+    decimation: int = 10
+
+    def sim_config(self, Ts: float) -> fs.Config:
+        n = int(round(self.duration / Ts))
+        n -= n % self.decimation
+        return fs.Config(kind=self.kind, valve=self.valve, sensors=self.sensors, n_samples=n,
+                         decimation=self.decimation)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run's draws (SI units)."""
+
+    index: int
+    spread: dict[str, float]
+    t_F: float
+    reference: str
+    y_noise: float
+    y_quant: float
+    p_noise: float
+    v_noise: float
+    a_noise: float
+    L: float
+    noise_seed: int
+
+
+def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
+    """The draws of run ``index``: a function of (seed, index) only, so runs can be resumed/extended."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), int(index)]))
+    pl = params.plant
+    spread = {}
+    for name, (lo, hi) in SPREAD_RANGES.items():
+        r = float(rng.uniform(lo, hi))  # drawn for every name, in this order, whatever the options
+        if name == "T":
+            spread[name] = r
+        elif name in ("phi_scale", "psi_scale"):
+            spread[name] = r
+        else:
+            spread[name] = r * getattr(pl, name)
+    m_heavy = float(rng.uniform(*HEAVY_MASS))
+    if cfg.heavy:
+        spread["M"] = m_heavy
+    t_F = float(rng.choice(T_F_CHOICES))
+    reference = str(rng.choice(REFERENCES))
+    y_noise = float(rng.uniform(0.0, Y_NOISE_MAX))
+    y_quant = float(rng.choice(Y_QUANT_CHOICES))
+    p_noise = float(rng.uniform(0.0, P_NOISE_MAX))
+    L = float(math.exp(rng.uniform(math.log(L_RANGE[0]), math.log(L_RANGE[1]))))
+    noise_seed = int(rng.integers(0, 2**63 - 1))
+    v_noise = float(rng.uniform(0.0, V_NOISE_MAX))
+    a_noise = float(rng.uniform(0.0, A_NOISE_MAX))
+    return RunSpec(index=index, spread=spread, t_F=t_F, reference=reference, y_noise=y_noise, y_quant=y_quant,
+                   p_noise=p_noise, v_noise=v_noise, a_noise=a_noise, L=L, noise_seed=noise_seed)
+
+
+def inputs(spec: RunSpec, p0: float, n: int, sensors: str, params) -> tuple[np.ndarray, np.ndarray | None]:
+    """The fast simulator's inputs (parameter vector, noise array or None) for one run."""
+    ref = {"sine": {"ref_amp": 0.04, "ref_offset": 0.0}, "constant": {"ref_amp": 0.0, "ref_offset": 0.04}}
+    p = fs.default_inputs(params, t_F=spec.t_F, y_quant=spec.y_quant if sensors != "ideal" else 0.0, L=spec.L,
+                          p0=p0, **ref[spec.reference], **spec.spread)
+    if sensors == "ideal":
+        return p, None
+    z = np.random.default_rng(spec.noise_seed).standard_normal((n, len(fs.NOISE_NAMES)))
+    std = np.array([spec.y_noise, spec.p_noise, spec.p_noise, spec.v_noise, spec.a_noise])
+    return p, z * std
+
+
+def classify(m: dict[str, float], y_max: float) -> str:
+    """Failure reason ('' when the run passed)."""
+    if m["y_absmax"] > y_max:
+        return f"beyond stroke: |y| reached {m['y_absmax'] * 1e3:.1f} mm > {y_max * 1e3:.0f} mm"
+    if m["n_nonfinite"] > 0 or not math.isfinite(m["energy_u2"]):
+        return "non-finite state"
+    if m["max_sigma_after_tF"] > FAIL_MAX_SIGMA:  # NaN (run ends before t_F) does not fail
+        return f"max error after t_F {m['max_sigma_after_tF'] * 1e3:.2f} mm > {FAIL_MAX_SIGMA * 1e3:.0f} mm"
+    return ""
+
+
+_SIMS: dict[str, fs.FastSim] = {}  # per worker process: library path -> loaded simulator
+_P0: dict[str, float] = {}
+
+
+def _worker_sim(lib: str) -> fs.FastSim:
+    if lib not in _SIMS:
+        _SIMS[lib] = fs.FastSim.from_path(lib)
+    return _SIMS[lib]
+
+
+def _params():
+    from design.params import load
+
+    return load()
+
+
+def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float) -> list[dict]:
+    """Simulate runs ``indices`` (executed on a worker: arguments are plain data)."""
+    cfg = CampaignConfig(**cfg_dict)
+    params = _params()
+    sim = _worker_sim(lib)
+    rows = []
+    for i in indices:
+        spec = draw(cfg, i, params)
+        p, noise = inputs(spec, p0, sim.config.n_samples, cfg.sensors, params)
+        m = sim.run(p, noise).metrics()
+        reason = classify(m, params.domain.y_max)
+        row = {"seed": cfg.seed, "index": int(i), "t_F": spec.t_F, "reference": spec.reference,
+               **{f"spread_{k}": v for k, v in spec.spread.items()},
+               "y_noise": spec.y_noise, "y_quant": spec.y_quant, "p_noise": spec.p_noise, "v_noise": spec.v_noise,
+               "a_noise": spec.a_noise, "L": spec.L,
+               **{k: float(m[k]) for k in METRIC_COLUMNS}, "failed": bool(reason), "reason": reason}
+        rows.append(row)
+    return rows
+
+
+def _batches(indices: Sequence[int], size: int) -> list[list[int]]:
+    return [list(indices[i:i + size]) for i in range(0, len(indices), size)]
+
+
+Rows = list[dict]  # the table: one dict per run, sorted by index (pyarrow reads and writes it)
+
+
+def read_table(path: Path) -> Rows:
+    """Rows of a campaign table (empty if the file does not exist)."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist() if Path(path).exists() else []
+
+
+def write_table(rows: Rows, path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = path.with_suffix(".tmp.parquet")
+    pq.write_table(pa.Table.from_pylist(rows), tmp)
+    tmp.replace(path)  # why: an interrupted write must not destroy the rows a resume relies on
+
+
+def column(rows: Rows, name: str) -> np.ndarray:
+    return np.array([r[name] for r in rows])
+
+
+def prepare(cfg: CampaignConfig, out: Path) -> tuple[str, float]:
+    """Compile (or reuse) the library for ``cfg`` and check/record the campaign configuration."""
+    from harness.simulate import leak_equilibrium
+
+    params = _params()
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "campaign.json"
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())["config"]
+        if old != asdict(cfg):
+            raise ValueError(f"{out}: holds a campaign with config {old}; this one is {asdict(cfg)}: "
+                             "use another --out (or delete it)")
+    lib = str(fs.compile_library(params, cfg.sim_config(params.controller.Ts)))
+    p0 = leak_equilibrium(params, cfg.valve)
+    meta_path.write_text(json.dumps({"config": asdict(cfg), "library": lib, "p0": p0,
+                                     "spread_ranges": SPREAD_RANGES, "fail_max_sigma": FAIL_MAX_SIGMA}, indent=1))
+    return lib, p0
+
+
+def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, scheduler: str | None = None,
+            progress: bool = True, batch: int = BATCH) -> Rows:
+    """Run indices [0, n) not yet in ``out/runs.parquet``; return the whole table sorted by index."""
+    from tqdm import tqdm
+
+    lib, p0 = prepare(cfg, out)
+    table_path = out / "runs.parquet"
+    old = read_table(table_path)
+    done = {int(r["index"]) for r in old}
+    todo = [i for i in range(n) if i not in done]
+    rows: list[dict] = []
+    bar = tqdm(total=len(todo), desc=f"campaign seed {cfg.seed}", unit="run", disable=not progress or not todo,
+               mininterval=0.5)
+    cfg_dict = asdict(cfg)
+    if todo and workers == 0 and scheduler is None:
+        for b in _batches(todo, batch):
+            rows.extend(run_batch(lib, cfg_dict, b, p0))
+            bar.update(len(b))
+    elif todo:
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(scheduler)
+        try:
+            bs = _batches(todo, batch)
+            futures = client.map(run_batch, [lib] * len(bs), [cfg_dict] * len(bs), bs, [p0] * len(bs), pure=False)
+            for fut in as_completed(futures):
+                part = fut.result()
+                rows.extend(part)
+                bar.update(len(part))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    bar.close()
+    table = sorted(old + rows, key=lambda r: r["index"])
+    if rows or not table_path.exists():
+        write_table(table, table_path)
+    return table
+
+
+def _percentiles(x: np.ndarray) -> list[float]:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return [float("nan")] * 6
+    return [float(v) for v in np.percentile(x, [5, 50, 95, 99])] + [float(x.max()), float(x.mean())]
+
+
+def summary_markdown(table: Rows, cfg: CampaignConfig, wall_s: float | None = None) -> str:
+    """Summary table: percentiles of each metric, failures by reason, the configuration."""
+    n = len(table)
+    fails = [r for r in table if r["failed"]]
+    lines = [f"# Monte-Carlo campaign: {n} runs, seed {cfg.seed}", "",
+             f"Controller `{cfg.kind}`, truth valve `{cfg.valve}`, sensors `{cfg.sensors}`, "
+             f"{cfg.duration:g} s per run{', heavy bench mass 17-47 kg' if cfg.heavy else ''}. "
+             "Generated by `python -m harness.campaign`.", ""]
+    if wall_s is not None:
+        lines += [f"Wall time {wall_s:.1f} s ({n / wall_s:.1f} runs/s including start-up).", ""]
+    lines += ["Draws per run (uniform unless stated): " + ", ".join(
+        f"{k} x [{lo:g}, {hi:g}]" if k not in ("T",) else f"T in [{lo:g}, {hi:g}] K"
+        for k, (lo, hi) in SPREAD_RANGES.items())
+        + f"{'; M in [17, 47] kg' if cfg.heavy else ''}; t_F in {list(T_F_CHOICES)} s; reference in "
+        f"{list(REFERENCES)}; y noise std [0, {Y_NOISE_MAX * 1e6:g}] um, quantisation "
+        f"{[q * 1e6 for q in Y_QUANT_CHOICES]} um, pressure noise std [0, {P_NOISE_MAX:g}] Pa"
+        + (f", velocity noise std [0, {V_NOISE_MAX:g}] m/s, acceleration noise std [0, {A_NOISE_MAX:g}] m/s^2"
+           if cfg.sensors == "noisy" else "")
+        + (f", Levant L log-uniform [{L_RANGE[0]:g}, {L_RANGE[1]:g}] m/s^3" if cfg.sensors == "levant" else "")
+        + (" (sensors ideal: noise draws unused)" if cfg.sensors == "ideal" else "") + ".", ""]
+    lines += [f"Failures: **{len(fails)} / {n}** ({100.0 * len(fails) / max(n, 1):.1f} %); criteria: non-finite "
+              f"state, |y| > y_max (stroke), max |sigma| after t_F > {FAIL_MAX_SIGMA * 1e3:g} mm.", ""]
+    if fails:
+        kinds: dict[str, int] = {}
+        for r in fails:
+            k = r["reason"].split(":")[0]
+            kinds[k] = kinds.get(k, 0) + 1
+        lines += ["| failure | runs |", "|---|---|"] + [f"| {k} | {v} |" for k, v in sorted(kinds.items())] + [""]
+    lines += ["| metric | unit | p5 | p50 | p95 | p99 | max | mean |", "|---|---|---|---|---|---|---|---|"]
+    for col in METRIC_COLUMNS:
+        vals = _percentiles(column(table, col).astype(float))
+        lines.append(f"| {col} | {METRIC_UNITS[col]} | " + " | ".join(f"{v:.4g}" for v in vals) + " |")
+    lines += ["", "By t_F and reference (p50 / p95 / max of max |sigma| after t_F, mm; failures):", "",
+              "| t_F [s] | reference | runs | p50 | p95 | max | failed |", "|---|---|---|---|---|---|---|"]
+    for tf in T_F_CHOICES:
+        for ref in REFERENCES:
+            g = [r for r in table if r["t_F"] == tf and r["reference"] == ref]
+            if not g:
+                continue
+            v = column(g, "max_sigma_after_tF").astype(float) * 1e3
+            v = v[np.isfinite(v)]
+            q = np.percentile(v, [50, 95]) if v.size else [float("nan")] * 2
+            vmax = v.max() if v.size else float("nan")
+            lines.append(f"| {tf:g} | {ref} | {len(g)} | {q[0]:.3f} | {q[1]:.3f} | {vmax:.3f} "
+                         f"| {sum(r['failed'] for r in g)} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_histograms(table: Rows, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = [c for c in METRIC_COLUMNS if c != "n_nonfinite"]
+    nc = 4
+    nr = math.ceil(len(cols) / nc)
+    fig, axes = plt.subplots(nr, nc, figsize=(4 * nc, 2.8 * nr))
+    for ax, col in zip(axes.ravel(), cols, strict=False):
+        v = column(table, col).astype(float)
+        v = v[np.isfinite(v)]
+        unit = METRIC_UNITS[col]
+        if unit == "Pa":  # why: pressures read better in bar
+            v, unit = v / 1e5, "bar"
+        ax.hist(v, bins=40, color="C0")
+        if col == "max_sigma_after_tF":
+            ax.axvline(FAIL_MAX_SIGMA, color="C3", ls="--", label="failure threshold")
+            ax.legend(fontsize=7)
+        ax.set_title(f"{col} [{unit}]", fontsize=9)
+    for ax in axes.ravel()[len(cols):]:
+        ax.axis("off")
+    fig.suptitle(f"{len(table)} runs", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path, k: int = 4) -> list[int]:
+    """Re-simulate the k runs with the largest max |sigma| after t_F (deterministic) and plot them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    params = _params()
+    sim = _worker_sim(lib)
+    key = np.nan_to_num(column(table, "max_sigma_after_tF").astype(float), nan=np.inf)
+    worst = [int(table[j]["index"]) for j in np.argsort(-key, kind="stable")[:k]]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for j, i in enumerate(worst):
+        spec = draw(cfg, i, params)
+        p, noise = inputs(spec, p0, sim.config.n_samples, cfg.sensors, params)
+        r = sim.run(p, noise)
+        lab = f"#{i}: t_F={spec.t_F:g}, {spec.reference}, M={spec.spread['M']:.2f}"
+        axes[0].plot(r.t, r.y * 1e3, color=f"C{j}", label=lab)
+        axes[0].plot(r.t, r.r("y_ref") * 1e3, color=f"C{j}", ls=":", lw=0.8)
+        axes[1].plot(r.t, (r.y - r.r("y_ref")) * 1e3, color=f"C{j}")
+        axes[1].axvline(spec.t_F, color=f"C{j}", ls="--", lw=0.6)
+        axes[2].plot(r.t, r.r("u"), color=f"C{j}", lw=0.6)
+    axes[0].set_ylabel("y, y_ref [mm]")
+    axes[0].legend(fontsize=7)
+    axes[1].set_ylabel("sigma [mm]")
+    axes[1].set_ylim(-10, 10)
+    axes[2].set_ylabel("u [V]")
+    axes[2].set_xlabel("t [s]")
+    fig.suptitle(f"worst {k} runs by max |sigma| after t_F (recorded every {cfg.decimation} ms)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return worst
+
+
+def report(table: Rows, cfg: CampaignConfig, out: Path, wall_s: float | None = None,
+           publish: Path | None = None) -> str:
+    """Write summary.md and the plots to ``out`` (and to ``publish``/docs if given)."""
+    meta = json.loads((out / "campaign.json").read_text())
+    text = summary_markdown(table, cfg, wall_s)
+    plot_histograms(table, out / "histograms.png")
+    worst = plot_worst(table, cfg, meta["library"], meta["p0"], out / "worst_trajectories.png")
+    text += f"\nWorst runs (re-simulated for the trajectory plot): {worst}.\n"
+    (out / "summary.md").write_text(text)
+    if publish is not None:
+        fig_dir = publish / "figures"
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        shutil.copy(out / "histograms.png", fig_dir / "campaign_histograms.png")
+        shutil.copy(out / "worst_trajectories.png", fig_dir / "campaign_worst_trajectories.png")
+        pub = text + ("\n![histograms](figures/campaign_histograms.png)\n"
+                      "\n![worst trajectories](figures/campaign_worst_trajectories.png)\n")
+        (publish / "campaign_summary.md").write_text(pub)
+    return text
+
+
+def bench(n: int, duration: float, workers: Iterable[int], seed: int = 12345) -> list[dict]:
+    """Wall time of an n-run campaign for each worker count (fresh output each, cluster start-up apart)."""
+    from dask.distributed import Client, LocalCluster
+
+    cfg = CampaignConfig(seed=seed, duration=duration)
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        lib, p0 = prepare(cfg, Path(tmp) / "warm")
+        for w in workers:
+            out = Path(tmp) / f"w{w}"
+            t0 = time.perf_counter()
+            cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+            client.run(_worker_sim, lib)  # each worker loads the library once, outside the timing
+            t_start = time.perf_counter() - t0
+            prepare(cfg, out)
+            t1 = time.perf_counter()
+            bs = _batches(list(range(n)), BATCH)
+            futures = client.map(run_batch, [lib] * len(bs), [asdict(cfg)] * len(bs), bs, [p0] * len(bs), pure=False)
+            rows = sum(client.gather(futures), [])
+            wall = time.perf_counter() - t1
+            client.close()
+            cluster.close()
+            assert len(rows) == n
+            results.append({"workers": w, "runs": n, "wall_s": wall, "runs_per_s": n / wall, "startup_s": t_start,
+                            "sim_s_per_wall_s": n * duration / wall})
+    base = results[0]["wall_s"]
+    for r in results:
+        r["speedup"] = base / r["wall_s"]
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=100, help="runs: indices 0 .. n-1 (existing rows are skipped)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=ROOT / "report" / "campaign")
+    ap.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes; 0: serial in-process")
+    ap.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://host:port)")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run")
+    ap.add_argument("--kind", choices=("proposed", "ism"), default="proposed")
+    ap.add_argument("--valve", choices=("poly", "iso"), default="iso", help="truth valve (iso: mismatched bench)")
+    ap.add_argument("--sensors", choices=("ideal", "levant", "noisy"), default="noisy",
+                    help="noisy: all channels measured with noise (default); levant: position + differentiator")
+    ap.add_argument("--heavy", action="store_true", help="moving mass 17-47 kg (the group's other bench)")
+    ap.add_argument("--publish", type=Path, default=None,
+                    help="also write campaign_summary.md and figures/ here (e.g. docs)")
+    ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--bench", action="store_true", help="benchmark --n runs (default 1000) on 1 and 2 workers")
+    args = ap.parse_args(argv)
+    if args.bench:
+        n = args.n if "--n" in (argv or sys.argv) else 1000
+        res = bench(n, args.duration, (1, 2))
+        print(f"\nCampaign benchmark: {n} runs x {args.duration:g} s (proposed, iso valve, noisy sensors), "
+              f"LocalCluster, threads_per_worker=1")
+        print(f"{'workers':>8}{'wall [s]':>10}{'runs/s':>9}{'speed-up':>10}{'sim s/wall s':>14}{'start-up [s]':>14}")
+        for r in res:
+            print(f"{r['workers']:>8}{r['wall_s']:>10.2f}{r['runs_per_s']:>9.1f}{r['speedup']:>10.2f}"
+                  f"{r['sim_s_per_wall_s']:>14.0f}{r['startup_s']:>14.2f}")
+        return 0
+    cfg = CampaignConfig(seed=args.seed, duration=args.duration, kind=args.kind, valve=args.valve,
+                         sensors=args.sensors, heavy=args.heavy)
+    t0 = time.perf_counter()
+    table = execute(cfg, args.n, args.out, workers=args.workers, scheduler=args.scheduler)
+    wall = time.perf_counter() - t0
+    sub = [r for r in table if r["index"] < args.n]
+    if not args.no_plots:
+        text = report(sub, cfg, args.out, wall, args.publish)
+    else:
+        text = summary_markdown(sub, cfg, wall)
+        (args.out / "summary.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
