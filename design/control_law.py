@@ -140,7 +140,8 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     tF_ok = _finite(tF_in)
     tF = ca.if_else(tF_ok, ca.fmin(ca.fmax(tF_in, cp.t_F_min), cp.t_F_max), cp.t_F)
     xs0 = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
-    d0 = nominal.delta0_sx(c, tF, xs0)
+    # delta(0) of the sampled loop: the continuous design misses x_s(t_F) = 0 by O(Ts) under ZOH.
+    d0 = nominal.delta0_sx(c, tF, xs0, cp.Ts)
     # Observer prior of a(0) (proposed: e(0) = 0), or sigma''(0) for s_ism (reference [18]).
     s0 = meas[4] if kind == "proposed" else xs0[2]
     state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0])
@@ -167,7 +168,7 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
     s = xs[2]  # s = G x_s = sigma''
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
 
-    active = t < tF + 0.5 * Ts  # sample k is in [0, t_F] when k Ts <= t_F
+    active = t < tF - 0.5 * Ts  # held over [k Ts, (k+1) Ts]: samples k < N = t_F / Ts shape x_s(t_F)
     u_n = nominal.nominal_control(c, xs, delta, active)
 
     if kind == "proposed":

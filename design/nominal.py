@@ -103,21 +103,61 @@ def delta_transition(c: Chain, Ts: float) -> np.ndarray:
     return sla.expm(-c.Ac.T * Ts)
 
 
-def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX) -> ca.SX:
-    """delta(0) as a CasADi expression in t_F and x_s(0), for the embedded init.
+def sampled_generator(c: Chain, Ts: float) -> np.ndarray:
+    """Generator H_d of the sampled nominal loop: one sample of [x_s; delta] is expm(H_d Ts).
 
-    exp(H t_F) by Taylor series of degree TAYLOR after SQUARINGS halvings, then
-    a 3x3 solve by CasADi's symbolic QR; branch-free and heap-free in C.
+    The loop holds u_n over each sample (ZOH): x_{k+1} = (A_d - B_d B^T M) x_k + B_d B^T delta_k,
+    delta_{k+1} = expm(-A_c^T Ts) delta_k. Its N-step map is expm(H_d N Ts), which the
+    embedded init evaluates for a run-time t_F exactly as it would the continuous one.
     """
     r = c.r
-    X = ca.SX(van_loan(c)) * (t_F / 2.0**SQUARINGS)
-    E = ca.SX.eye(2 * r)
-    term = ca.SX.eye(2 * r)
+    Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, r + 1))]]) * Ts)
+    Ad, Bd = Z[:r, :r], Z[:r, r:]
+    F = np.zeros((2 * r, 2 * r))
+    F[:r, :r] = Ad - Bd @ c.B.T @ c.M
+    F[:r, r:] = Bd @ c.B.T
+    F[r:, r:] = delta_transition(c, Ts)
+    Hd = sla.logm(F)
+    if np.max(np.abs(Hd.imag)) > 1e-12:
+        raise ValueError(f"Ts = {Ts!r} s: the sampled nominal loop has no real logarithm")
+    return np.real(Hd) / Ts
+
+
+def delta0_sampled(c: Chain, t_F: float, xs0: np.ndarray, Ts: float) -> np.ndarray:
+    """delta(0) that steers the sampled (ZOH, Ts) loop to x_s = 0 at sample N = round(t_F / Ts)."""
+    _check_tf(t_F)
+    xs0 = np.asarray(xs0, dtype=float).reshape(-1)
+    N = max(1, int(np.floor(t_F / Ts + 0.5)))
+    G = sla.expm(sampled_generator(c, Ts) * (N * Ts))
+    return -np.linalg.solve(G[: c.r, c.r :], G[: c.r, : c.r] @ xs0)
+
+
+def _expm_sx(H: np.ndarray, t: ca.SX) -> ca.SX:
+    """exp(H t) by Taylor series of degree TAYLOR after SQUARINGS halvings (fixed ops, no branches)."""
+    n = H.shape[0]
+    X = ca.SX(H) * (t / 2.0**SQUARINGS)
+    E = ca.SX.eye(n)
+    term = ca.SX.eye(n)
     for k in range(1, TAYLOR + 1):
         term = ca.mtimes(term, X) / k
         E = E + term
     for _ in range(SQUARINGS):
         E = ca.mtimes(E, E)
+    return E
+
+
+def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None) -> ca.SX:
+    """delta(0) as a CasADi expression in t_F and x_s(0), for the embedded init.
+
+    Continuous design (Van Loan) when ``Ts`` is None, else the sampled design of
+    :func:`delta0_sampled`; a 3x3 solve by CasADi's symbolic QR, heap-free in C.
+    """
+    r = c.r
+    if Ts is None:
+        E = _expm_sx(van_loan(c), t_F)
+    else:
+        N = ca.fmax(1.0, ca.floor(t_F / Ts + 0.5))
+        E = _expm_sx(sampled_generator(c, Ts), N * Ts)
     W, Phi = E[:r, r:], E[:r, :r]
     return -ca.solve(W, ca.mtimes(Phi, xs0))
 

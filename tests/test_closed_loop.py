@@ -27,16 +27,9 @@ class ConstantVoltage:
         return self.u, np.zeros(len(control_law.DIAG_NAMES))
 
 
-@pytest.mark.parametrize("t_F", [2.0, 3.0])
+@pytest.mark.parametrize("t_F", [1.0, 2.0, 3.0])
 def test_sigma_at_tF_unperturbed(t_F: float) -> None:
     r = simulate(P, SymbolicController(P, "proposed"), t_F=t_F, duration=t_F + 0.01, reference=SINE, force=NO_FORCE)
-    assert metrics(r, TS)["sigma_tF"] < SIGMA_TF_BOUND
-
-
-@pytest.mark.xfail(strict=True, reason="t_F = 1 s: |sigma(t_F)| = 0.21 mm, the ZOH of the 1 ms loop on the "
-                   "aggressive continuous-time delta(0) design; reported in the README")
-def test_sigma_at_tF_unperturbed_tF1() -> None:
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=1.0, duration=1.01, reference=SINE, force=NO_FORCE)
     assert metrics(r, TS)["sigma_tF"] < SIGMA_TF_BOUND
 
 

@@ -81,7 +81,7 @@ def proposed_state(p: Params, target: float, t: float = 0.5, delta: np.ndarray |
     """
     delta = np.array([0.1, 0.2, 0.3]) if delta is None else delta
     psi = psi_cf(p, MEAS[:4], REF[3])
-    active = t < p.controller.t_F + 0.5 * p.controller.Ts
+    active = t < p.controller.t_F - 0.5 * p.controller.Ts  # samples k < N = t_F / Ts (ZOH reading)
     u_n = -K_FB @ XS + (delta[2] if active else 0.0)
     v1 = u_n - psi - target  # u_tilde = u_n - z = u_n - v1
     return make_state(t=t, delta_1=delta[0], delta_2=delta[1], delta_3=delta[2], s_mem=MEAS[4], v1=v1,
@@ -171,8 +171,9 @@ def test_delta_propagation_and_nominal_off(p: Params, ctl: dict[str, cl.Controll
     Ts, t_F = p.controller.Ts, p.controller.t_F
     delta = np.array([0.9, 0.8, 0.3])
     E = sla.expm(-AC_CLOSED.T * Ts)  # spec section 7, closed-form A_c
-    # Before and at t_F: delta advances exactly, the delta term is on.
-    for t in (0.0, 1.0, t_F):
+    # Before t_F: delta advances exactly, the delta term is on. The sample at t_F is held over
+    # [t_F, t_F + Ts], i.e. after t_F, so eq. (14)'s "t > t_F" branch applies to it (ZOH reading).
+    for t in (0.0, 1.0, t_F - Ts):
         state = proposed_state(p, 100.0, t=t, delta=delta)
         _, nxt, d = step(ctl["proposed"], state)
         np.testing.assert_allclose(nxt[DELTA], E @ delta, rtol=1e-12)
@@ -180,7 +181,7 @@ def test_delta_propagation_and_nominal_off(p: Params, ctl: dict[str, cl.Controll
         assert status_of(d) & cl.STATUS_NOMINAL_OFF == 0
         np.testing.assert_allclose(d[DIAG["u_n"]], -K_FB @ XS + delta[2], rtol=1e-12)  # eq. (14), t <= t_F
     # After t_F: the delta term is off and delta is frozen (spec section 6: delta is unstable).
-    for t in (t_F + Ts, t_F + 1.0, 50.0):
+    for t in (t_F, t_F + Ts, t_F + 1.0, 50.0):
         state = proposed_state(p, 100.0, t=t, delta=delta)
         _, nxt, d = step(ctl["proposed"], state)
         assert status_of(d) & cl.STATUS_NOMINAL_OFF
@@ -257,9 +258,12 @@ def test_init_delta0(ctl: dict[str, cl.Controller], kind: str, meas: np.ndarray,
     state, status = ctl[kind].init(2.0, meas, ref)
     state = np.asarray(state).ravel()
     xs0 = np.array([meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2]])
-    # Same delta(0) as design.nominal (scipy expm + solve) for the same x_s(0) and t_F.
-    np.testing.assert_allclose(state[DELTA], nominal.delta0(ctl[kind].chain, 2.0, xs0), rtol=1e-11)
-    np.testing.assert_allclose(state[DELTA], table, atol=5e-5)  # spec section 5 table
+    # Same delta(0) as design.nominal's sampled-loop design (scipy expm/logm + solve).
+    Ts = 1e-3
+    np.testing.assert_allclose(state[DELTA], nominal.delta0_sampled(ctl[kind].chain, 2.0, xs0, Ts), rtol=1e-11)
+    # The continuous design is the paper's table (spec section 5); the sampled one differs by O(Ts).
+    np.testing.assert_allclose(nominal.delta0(ctl[kind].chain, 2.0, xs0), table, atol=5e-5)
+    np.testing.assert_allclose(state[DELTA], table, atol=2e-3)
     # Spec section 7: t = 0, s_hat(0) = s(0) (e(0) = 0), v1(0) = 0; reference [18] keeps sigma''(0).
     assert state[IDX["t"]] == 0.0 and state[IDX["v1"]] == 0.0 and state[IDX["t_F"]] == 2.0
     assert state[IDX["s_mem"]] == (meas[4] if kind == "proposed" else xs0[2])
@@ -280,8 +284,8 @@ def test_init_clamps_t_f(p: Params, ctl: dict[str, cl.Controller], t_F_in: float
     assert state[IDX["t_F"]] == t_F_used
     assert bool(int(status) & cl.STATUS_TF_CLAMP) == clamped
     # delta(0) is that of the clamped t_F (design.nominal reference).
-    np.testing.assert_allclose(state[DELTA], nominal.delta0(ctl["proposed"].chain, t_F_used, [-0.04, 0.0, 0.0]),
-                               rtol=1e-11)
+    np.testing.assert_allclose(state[DELTA], nominal.delta0_sampled(ctl["proposed"].chain, t_F_used,
+                                                                     [-0.04, 0.0, 0.0], 1e-3), rtol=1e-10)
 
 
 def test_init_nonfinite_t_f(p: Params, ctl: dict[str, cl.Controller]) -> None:

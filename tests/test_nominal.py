@@ -243,3 +243,25 @@ def test_cli_bad_arguments_in_process(args: list[str], capsys: pytest.CaptureFix
     lines = err.err.strip().splitlines()
     assert len(lines) == 1 and "error" in lines[0], err.err
     assert err.out == ""
+
+
+@pytest.mark.parametrize("t_F", [0.5, 1.0, 2.0, 3.0])
+def test_delta0_sampled_reaches_zero_on_the_zoh_loop(t_F: float) -> None:
+    # Independent check: step the ZOH-discretised chain (scipy expm of [[A, B], [0, 0]]) with the
+    # held nominal law for N = t_F / Ts samples; x_s(N Ts) must vanish.
+    import scipy.linalg as sla
+
+    Ts = 1e-3
+    c = nominal.chain(3)
+    Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, 4))]]) * Ts)
+    Ad, Bd = Z[:3, :3], Z[:3, 3]
+    x = np.array([0.0, -0.04, 0.0])
+    d = nominal.delta0_sampled(c, t_F, x, Ts)
+    E = sla.expm(-c.Ac.T * Ts)
+    for _ in range(int(round(t_F / Ts))):
+        u = float(-(c.B.T @ c.M @ x)[0] + d[2])
+        x = Ad @ x + Bd * u
+        d = E @ d
+    # Rounding over N steps with |delta| up to ~1e2 gives ~1e-11; the continuous delta(0) misses by
+    # ~1e-4 here (0.16 mm at t_F = 1 s), so 1e-9 still tells the two designs apart by 5 decades.
+    np.testing.assert_allclose(x, 0.0, atol=1e-9)
