@@ -144,14 +144,17 @@ def inputs(spec: RunSpec, p0: float, n: int, sensors: str, params) -> tuple[np.n
     return p, z * std
 
 
+FAILURES = ("beyond stroke", "non-finite state", "max error after t_F")
+
+
 def classify(m: dict[str, float], y_max: float) -> str:
-    """Failure reason ('' when the run passed)."""
+    """Failure reason, "<one of FAILURES>: <detail>" ('' when the run passed)."""
     if m["y_absmax"] > y_max:
         return f"beyond stroke: |y| reached {m['y_absmax'] * 1e3:.1f} mm > {y_max * 1e3:.0f} mm"
     if m["n_nonfinite"] > 0 or not math.isfinite(m["energy_u2"]):
-        return "non-finite state"
+        return f"non-finite state: {m['n_nonfinite']:.0f} samples"
     if m["max_sigma_after_tF"] > FAIL_MAX_SIGMA:  # NaN (run ends before t_F) does not fail
-        return f"max error after t_F {m['max_sigma_after_tF'] * 1e3:.2f} mm > {FAIL_MAX_SIGMA * 1e3:.0f} mm"
+        return f"max error after t_F: {m['max_sigma_after_tF'] * 1e3:.2f} mm > {FAIL_MAX_SIGMA * 1e3:.0f} mm"
     return ""
 
 
@@ -165,16 +168,24 @@ def _worker_sim(lib: str) -> fs.FastSim:
     return _SIMS[lib]
 
 
+def warm_worker(lib: str) -> None:
+    """Load the library in this (worker) process ahead of the first task."""
+    _worker_sim(lib)
+
+
 def _params():
     from design.params import load
 
     return load()
 
 
-def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float) -> list[dict]:
-    """Simulate runs ``indices`` (executed on a worker: arguments are plain data)."""
+def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float, params) -> list[dict]:
+    """Simulate runs ``indices`` (executed on a worker: arguments are plain data).
+
+    ``params`` (design.params.Params, a frozen dataclass) is the set the library was built from;
+    passing it keeps the draws consistent with the library even if the TOML file changes meanwhile.
+    """
     cfg = CampaignConfig(**cfg_dict)
-    params = _params()
     sim = _worker_sim(lib)
     rows = []
     for i in indices:
@@ -218,23 +229,29 @@ def column(rows: Rows, name: str) -> np.ndarray:
     return np.array([r[name] for r in rows])
 
 
-def prepare(cfg: CampaignConfig, out: Path) -> tuple[str, float]:
-    """Compile (or reuse) the library for ``cfg`` and check/record the campaign configuration."""
+def prepare(cfg: CampaignConfig, out: Path):
+    """Compile (or reuse) the library for ``cfg`` and check/record the campaign configuration.
+
+    Returns (library path, initial pressure, params).
+    """
     from harness.simulate import leak_equilibrium
 
     params = _params()
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "campaign.json"
+    meta: dict = {}
     if meta_path.exists():
-        old = json.loads(meta_path.read_text())["config"]
+        meta = json.loads(meta_path.read_text())
+        old = meta["config"]
         if old != asdict(cfg):
             raise ValueError(f"{out}: holds a campaign with config {old}; this one is {asdict(cfg)}: "
                              "use another --out (or delete it)")
     lib = str(fs.compile_library(params, cfg.sim_config(params.controller.Ts)))
     p0 = leak_equilibrium(params, cfg.valve)
-    meta_path.write_text(json.dumps({"config": asdict(cfg), "library": lib, "p0": p0,
-                                     "spread_ranges": SPREAD_RANGES, "fail_max_sigma": FAIL_MAX_SIGMA}, indent=1))
-    return lib, p0
+    meta.update({"config": asdict(cfg), "library": lib, "p0": p0, "spread_ranges": SPREAD_RANGES,
+                 "fail_max_sigma": FAIL_MAX_SIGMA})
+    meta_path.write_text(json.dumps(meta, indent=1))
+    return lib, p0, params
 
 
 def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, scheduler: str | None = None,
@@ -242,7 +259,7 @@ def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, schedul
     """Run indices [0, n) not yet in ``out/runs.parquet``; return the whole table sorted by index."""
     from tqdm import tqdm
 
-    lib, p0 = prepare(cfg, out)
+    lib, p0, params = prepare(cfg, out)
     table_path = out / "runs.parquet"
     old = read_table(table_path)
     done = {int(r["index"]) for r in old}
@@ -251,9 +268,10 @@ def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, schedul
     bar = tqdm(total=len(todo), desc=f"campaign seed {cfg.seed}", unit="run", disable=not progress or not todo,
                mininterval=0.5)
     cfg_dict = asdict(cfg)
+    t_start = time.perf_counter()
     if todo and workers == 0 and scheduler is None:
         for b in _batches(todo, batch):
-            rows.extend(run_batch(lib, cfg_dict, b, p0))
+            rows.extend(run_batch(lib, cfg_dict, b, p0, params))
             bar.update(len(b))
     elif todo:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -266,7 +284,8 @@ def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, schedul
             client = Client(scheduler)
         try:
             bs = _batches(todo, batch)
-            futures = client.map(run_batch, [lib] * len(bs), [cfg_dict] * len(bs), bs, [p0] * len(bs), pure=False)
+            futures = client.map(run_batch, [lib] * len(bs), [cfg_dict] * len(bs), bs, [p0] * len(bs),
+                                 [params] * len(bs), pure=False)
             for fut in as_completed(futures):
                 part = fut.result()
                 rows.extend(part)
@@ -276,6 +295,11 @@ def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, schedul
             if cluster is not None:
                 cluster.close()
     bar.close()
+    if todo:  # why: the summary reports the cost of the runs, not of a later resume that only re-plots
+        meta = json.loads((out / "campaign.json").read_text())
+        meta["last_execution"] = {"new_runs": len(todo), "wall_s": time.perf_counter() - t_start,
+                                  "workers": workers, "scheduler": scheduler}
+        (out / "campaign.json").write_text(json.dumps(meta, indent=1))
     table = sorted(old + rows, key=lambda r: r["index"])
     if rows or not table_path.exists():
         write_table(table, table_path)
@@ -289,7 +313,7 @@ def _percentiles(x: np.ndarray) -> list[float]:
     return [float(v) for v in np.percentile(x, [5, 50, 95, 99])] + [float(x.max()), float(x.mean())]
 
 
-def summary_markdown(table: Rows, cfg: CampaignConfig, wall_s: float | None = None) -> str:
+def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None) -> str:
     """Summary table: percentiles of each metric, failures by reason, the configuration."""
     n = len(table)
     fails = [r for r in table if r["failed"]]
@@ -297,8 +321,10 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, wall_s: float | None = No
              f"Controller `{cfg.kind}`, truth valve `{cfg.valve}`, sensors `{cfg.sensors}`, "
              f"{cfg.duration:g} s per run{', heavy bench mass 17-47 kg' if cfg.heavy else ''}. "
              "Generated by `python -m harness.campaign`.", ""]
-    if wall_s is not None:
-        lines += [f"Wall time {wall_s:.1f} s ({n / wall_s:.1f} runs/s including start-up).", ""]
+    if last:
+        where = last.get("scheduler") or (f"{last['workers']} local Dask workers" if last["workers"] else "serial")
+        lines += [f"Last execution: {last['new_runs']} new runs in {last['wall_s']:.1f} s wall "
+                  f"({last['new_runs'] / last['wall_s']:.1f} runs/s including cluster start-up; {where}).", ""]
     lines += ["Draws per run (uniform unless stated): " + ", ".join(
         f"{k} x [{lo:g}, {hi:g}]" if k not in ("T",) else f"T in [{lo:g}, {hi:g}] K"
         for k, (lo, hi) in SPREAD_RANGES.items())
@@ -334,6 +360,21 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, wall_s: float | None = No
             vmax = v.max() if v.size else float("nan")
             lines.append(f"| {tf:g} | {ref} | {len(g)} | {q[0]:.3f} | {q[1]:.3f} | {vmax:.3f} "
                          f"| {sum(r['failed'] for r in g)} |")
+    # Which draws the failures come from: failure rate in the lower, middle and upper third of each range.
+    lines += ["", "Failure rate by third of each drawn range (low / mid / high):", "",
+              "| draw | low | mid | high |", "|---|---|---|---|"]
+    failed = column(table, "failed").astype(bool)
+    draws = [f"spread_{k}" for k in SPREAD_RANGES] + {
+        "ideal": [], "levant": ["y_noise", "p_noise", "L"], "noisy": ["y_noise", "p_noise", "v_noise", "a_noise"]
+    }[cfg.sensors]
+    for col in draws:
+        v = column(table, col).astype(float)
+        if v.size < 3 or not np.ptp(v) > 0:
+            continue
+        edges = np.quantile(v, [1 / 3, 2 / 3])
+        bins = np.digitize(v, edges)
+        rates = [f"{100.0 * failed[bins == b].mean():.1f} %" if (bins == b).any() else "-" for b in range(3)]
+        lines.append(f"| {col} | " + " | ".join(rates) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -366,14 +407,13 @@ def plot_histograms(table: Rows, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path, k: int = 4) -> list[int]:
+def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path, params, k: int = 4) -> list[int]:
     """Re-simulate the k runs with the largest max |sigma| after t_F (deterministic) and plot them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    params = _params()
     sim = _worker_sim(lib)
     key = np.nan_to_num(column(table, "max_sigma_after_tF").astype(float), nan=np.inf)
     worst = [int(table[j]["index"]) for j in np.argsort(-key, kind="stable")[:k]]
@@ -388,7 +428,11 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path
         axes[1].plot(r.t, (r.y - r.r("y_ref")) * 1e3, color=f"C{j}")
         axes[1].axvline(spec.t_F, color=f"C{j}", ls="--", lw=0.6)
         axes[2].plot(r.t, r.r("u"), color=f"C{j}", lw=0.6)
-    axes[0].set_ylabel("y, y_ref [mm]")
+    y_max = params.domain.y_max * 1e3
+    for s_ in (-1, 1):
+        axes[0].axhline(s_ * y_max, color="k", lw=0.6, ls="--")
+    axes[0].set_ylim(-1.15 * y_max, 1.15 * y_max)  # why: a run that blew up at the end stop would flatten the rest
+    axes[0].set_ylabel("y, y_ref [mm] (dashed: stroke)")
     axes[0].legend(fontsize=7)
     axes[1].set_ylabel("sigma [mm]")
     axes[1].set_ylim(-10, 10)
@@ -401,13 +445,13 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path
     return worst
 
 
-def report(table: Rows, cfg: CampaignConfig, out: Path, wall_s: float | None = None,
-           publish: Path | None = None) -> str:
+def report(table: Rows, cfg: CampaignConfig, out: Path, publish: Path | None = None, params=None) -> str:
     """Write summary.md and the plots to ``out`` (and to ``publish``/docs if given)."""
     meta = json.loads((out / "campaign.json").read_text())
-    text = summary_markdown(table, cfg, wall_s)
+    text = summary_markdown(table, cfg, meta.get("last_execution"))
     plot_histograms(table, out / "histograms.png")
-    worst = plot_worst(table, cfg, meta["library"], meta["p0"], out / "worst_trajectories.png")
+    worst = plot_worst(table, cfg, meta["library"], meta["p0"], out / "worst_trajectories.png",
+                       params if params is not None else _params())
     text += f"\nWorst runs (re-simulated for the trajectory plot): {worst}.\n"
     (out / "summary.md").write_text(text)
     if publish is not None:
@@ -422,34 +466,49 @@ def report(table: Rows, cfg: CampaignConfig, out: Path, wall_s: float | None = N
 
 
 def bench(n: int, duration: float, workers: Iterable[int], seed: int = 12345) -> list[dict]:
-    """Wall time of an n-run campaign for each worker count (fresh output each, cluster start-up apart)."""
+    """Wall time of an n-run campaign for each worker count (fresh output each, cluster start-up apart).
+
+    Worker count 0 is the serial in-process loop (no Dask), the baseline of the speed-up.
+    """
+    import os
+
     from dask.distributed import Client, LocalCluster
 
     cfg = CampaignConfig(seed=seed, duration=duration)
     results = []
     with tempfile.TemporaryDirectory() as tmp:
-        lib, p0 = prepare(cfg, Path(tmp) / "warm")
+        lib, p0, params = prepare(cfg, Path(tmp) / "warm")
         for w in workers:
+            load0 = os.getloadavg()[0]
+            if w == 0:
+                warm_worker(lib)
+                t1 = time.perf_counter()
+                rows = sum((run_batch(lib, asdict(cfg), b, p0, params) for b in _batches(list(range(n)), BATCH)), [])
+                wall = time.perf_counter() - t1
+                results.append({"workers": 0, "runs": n, "wall_s": wall, "runs_per_s": n / wall, "startup_s": 0.0,
+                                "sim_s_per_wall_s": n * duration / wall, "load_before": load0})
+                continue
             out = Path(tmp) / f"w{w}"
             t0 = time.perf_counter()
             cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
-            client.run(_worker_sim, lib)  # each worker loads the library once, outside the timing
+            client.run(warm_worker, lib)  # each worker loads the library once, outside the timing
             t_start = time.perf_counter() - t0
             prepare(cfg, out)
             t1 = time.perf_counter()
             bs = _batches(list(range(n)), BATCH)
-            futures = client.map(run_batch, [lib] * len(bs), [asdict(cfg)] * len(bs), bs, [p0] * len(bs), pure=False)
+            futures = client.map(run_batch, [lib] * len(bs), [asdict(cfg)] * len(bs), bs, [p0] * len(bs),
+                                 [params] * len(bs), pure=False)
             rows = sum(client.gather(futures), [])
             wall = time.perf_counter() - t1
             client.close()
             cluster.close()
             assert len(rows) == n
             results.append({"workers": w, "runs": n, "wall_s": wall, "runs_per_s": n / wall, "startup_s": t_start,
-                            "sim_s_per_wall_s": n * duration / wall})
-    base = results[0]["wall_s"]
+                            "sim_s_per_wall_s": n * duration / wall, "load_before": load0})
+    base = next((r["wall_s"] for r in results if r["workers"] == 1), results[0]["wall_s"])
     for r in results:
-        r["speedup"] = base / r["wall_s"]
+        r["speedup"] = base / r["wall_s"]  # relative to 1 Dask worker
     return results
 
 
@@ -473,28 +532,35 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.bench:
         n = args.n if "--n" in (argv or sys.argv) else 1000
-        res = bench(n, args.duration, (1, 2))
+        import os
+
+        res = bench(n, args.duration, (0, 1, 2))
         print(f"\nCampaign benchmark: {n} runs x {args.duration:g} s (proposed, iso valve, noisy sensors), "
-              f"LocalCluster, threads_per_worker=1")
-        print(f"{'workers':>8}{'wall [s]':>10}{'runs/s':>9}{'speed-up':>10}{'sim s/wall s':>14}{'start-up [s]':>14}")
+              f"LocalCluster, threads_per_worker=1; {os.cpu_count()} CPUs; workers 0 = serial, no Dask")
+        print(f"{'workers':>8}{'wall [s]':>10}{'runs/s':>9}{'speed-up':>10}{'sim s/wall s':>14}{'start-up [s]':>14}"
+              f"{'load avg':>10}")
         for r in res:
             print(f"{r['workers']:>8}{r['wall_s']:>10.2f}{r['runs_per_s']:>9.1f}{r['speedup']:>10.2f}"
-                  f"{r['sim_s_per_wall_s']:>14.0f}{r['startup_s']:>14.2f}")
+                  f"{r['sim_s_per_wall_s']:>14.0f}{r['startup_s']:>14.2f}{r['load_before']:>10.2f}")
+        print("speed-up relative to 1 Dask worker; start-up = cluster + library load, excluded from wall; "
+              "load avg = 1-min load average before the row (other processes share the CPUs)")
         return 0
     cfg = CampaignConfig(seed=args.seed, duration=args.duration, kind=args.kind, valve=args.valve,
                          sensors=args.sensors, heavy=args.heavy)
-    t0 = time.perf_counter()
     table = execute(cfg, args.n, args.out, workers=args.workers, scheduler=args.scheduler)
-    wall = time.perf_counter() - t0
     sub = [r for r in table if r["index"] < args.n]
     if not args.no_plots:
-        text = report(sub, cfg, args.out, wall, args.publish)
+        text = report(sub, cfg, args.out, args.publish)
     else:
-        text = summary_markdown(sub, cfg, wall)
+        text = summary_markdown(sub, cfg, json.loads((args.out / "campaign.json").read_text()).get("last_execution"))
         (args.out / "summary.md").write_text(text)
     print(text)
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # why: run the importable module's main, so Dask pickles run_batch by reference (harness.campaign)
+    # rather than by value from __main__, and each worker keeps its loaded library between tasks.
+    from harness import campaign as _campaign
+
+    raise SystemExit(_campaign.main())

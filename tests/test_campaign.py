@@ -61,9 +61,9 @@ def test_resume_skips_and_extend_adds_deterministically(serial, tmp_path, monkey
     calls: list[int] = []
     real = campaign.run_batch
 
-    def spy(lib, cfg_dict, indices, p0):  # noqa: ANN001, ANN202
+    def spy(lib, cfg_dict, indices, p0, params):  # noqa: ANN001, ANN202
         calls.extend(indices)
-        return real(lib, cfg_dict, indices, p0)
+        return real(lib, cfg_dict, indices, p0, params)
 
     monkeypatch.setattr(campaign, "run_batch", spy)
     table = out / "runs.parquet"
