@@ -46,7 +46,7 @@ STATUS_TIME_CLAMP = 1 << 3  # time counter reached T_CLAMP and stopped
 STATUS_TF_CLAMP = 1 << 4    # init: t_F outside [t_F_min, t_F_max], clamped
 STATUS_MEAS_NONFINITE = 1 << 5  # a measurement is NaN or +/-Inf
 STATUS_PRESSURE_BAND = 1 << 6   # p_N or p_P outside [guard.p_lo, guard.p_hi] (includes <= 0)
-STATUS_STROKE = 1 << 7          # |y| > plant.y_stop: beyond the stroke (a chamber volume near or below 0)
+STATUS_STROKE = 1 << 7          # |y| > guard.y_abs: beyond the end stops (a chamber volume near or below 0)
 STATUS_MEAS_RANGE = 1 << 8      # |v| or |a| beyond guard.v_abs / guard.a_abs
 STATUS_REF_INVALID = 1 << 9     # a reference field is NaN/Inf or beyond guard's reference limits
 STATUS_REF_JUMP = 1 << 10       # y_ref moved more than guard.ref_jump from its prediction (law continues)
@@ -113,7 +113,7 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
     g, pl = params.guard, params.plant
     nonfinite = ca.logic_not(_all([_finite(meas[i]) for i in range(len(MEAS_NAMES))]))
     band = ca.logic_not(_all([ca.logic_and(meas[i] >= g.p_lo, meas[i] <= g.p_hi) for i in (0, 1)]))
-    stroke = ca.logic_not(ca.fabs(meas[3]) <= pl.y_stop)
+    stroke = ca.logic_not(ca.fabs(meas[3]) <= g.y_abs)
     rng = ca.logic_not(ca.logic_and(ca.fabs(meas[2]) <= g.v_abs, ca.fabs(meas[4]) <= g.a_abs))
     limits = (g.y_ref_abs, g.dy_ref_abs, g.ddy_ref_abs, g.dddy_ref_abs)
     ref_bad = ca.logic_not(_all([ca.fabs(ref[i]) <= limits[i] for i in range(len(REF_NAMES))]))

@@ -89,6 +89,7 @@ class Guard:
 
     p_lo: float = _f("Pa", 0.0, lo_open=True)
     p_hi: float = _f("Pa", 0.0, lo_open=True)
+    y_abs: float = _f("m", 0.0, lo_open=True)
     v_abs: float = _f("m/s", 0.0, lo_open=True)
     a_abs: float = _f("m/s^2", 0.0, lo_open=True)
     y_ref_abs: float = _f("m", 0.0, lo_open=True)
@@ -205,6 +206,9 @@ def _cross_checks(p: Params) -> None:
     if not d.y_max <= pl.y_stop < pl.V0 / pl.S:
         raise ValueError(f"plant.y_stop = {pl.y_stop!r} m: allowed range is [domain.y_max, plant.V0 / plant.S) "
                          f"= [{d.y_max:g}, {pl.V0 / pl.S:g})")
+    if not pl.y_stop < p.guard.y_abs < pl.V0 / pl.S:
+        raise ValueError(f"guard.y_abs = {p.guard.y_abs!r} m: allowed range is (plant.y_stop, plant.V0 / plant.S) "
+                         f"= ({pl.y_stop:g}, {pl.V0 / pl.S:g}): a carriage resting on an end stop must not be a fault")
     if p.guard.p_lo >= p.guard.p_hi:
         raise ValueError(f"guard.p_lo = {p.guard.p_lo!r} Pa: must be below guard.p_hi = {p.guard.p_hi!r} Pa")
     if v.p_a >= v.p_s:

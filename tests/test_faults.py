@@ -102,14 +102,15 @@ def test_late_sample_stale_measurement() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known failure, reported in the README: after ~0.1 s of saturation the "
-                   "carriage hits the opposite end stop (sigma -0.12 m) and the slow Q = I loop has not recovered "
-                   "1 mm within 5.5 s")
+@pytest.mark.xfail(strict=True, reason="known failure, reported in the README: once a plan beyond the valve's "
+                   "authority saturates u, the linear nominal feedback on the triple integrator limit-cycles (no "
+                   "saturated linear feedback stabilises a chain of 3 integrators globally) and the carriage hits "
+                   "an end stop; sigma is not back under 1 mm within 5.5 s")
 def test_long_saturation_large_step() -> None:
-    # A 60 mm step to be reached in t_F = 0.05 s asks for far more than 10 V: the valve
+    # A 60 mm step to be reached in t_F = 0.1 s asks for far more than 10 V: the valve
     # saturates. The observer is fed the applied virtual control, so it does not wind up.
     big = Reference(amp=0.0, omega=1.0, offset=0.06)
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=0.05, duration=7.0, reference=big, force=PAPER_FORCE)
+    r = simulate(P, SymbolicController(P, "proposed"), t_F=0.1, duration=7.0, reference=big, force=PAPER_FORCE)
     sat = (status_bits(r) & cl.STATUS_SATURATED) != 0
     assert sat.sum() * TS > 0.02  # it really saturates
     assert np.all(np.abs(r.u) <= P.domain.u_max) and np.all(np.isfinite(r.x))

@@ -68,7 +68,7 @@ def expected_faults(meas: np.ndarray, ref: np.ndarray) -> int:
     else:
         if not (G.p_lo <= meas[0] <= G.p_hi and G.p_lo <= meas[1] <= G.p_hi):
             bits |= cl.STATUS_PRESSURE_BAND
-        if not abs(meas[3]) <= P.plant.y_stop:
+        if not abs(meas[3]) <= G.y_abs:
             bits |= cl.STATUS_STROKE
         if not (abs(meas[2]) <= G.v_abs and abs(meas[4]) <= G.a_abs):
             bits |= cl.STATUS_MEAS_RANGE
