@@ -111,7 +111,7 @@ def interval_bound(f: ca.Function, lo: list[np.ndarray], hi: list[np.ndarray]) -
     fx = f(x)
     grad = ca.Function("grad", [x], [ca.densify(ca.jacobian(fx, x))])  # dense: nonzero j is column j
     nat_lo, nat_hi = interval_eval(f, lo, hi)[0]
-    centre = [0.5 * (a + b) for a, b in zip(lo, hi)]
+    centre = [0.5 * (a + b) for a, b in zip(lo, hi, strict=True)]
     fc = np.asarray(f.map(len(lo[0]))(np.vstack(centre))).ravel()
     # Round the centre value outward by a relative 1e-13: the enclosure must hold for f itself.
     slack = 1e-13 * np.abs(fc)
@@ -279,7 +279,8 @@ def certify(params: Params) -> Certificate:
         # Phi is smallest at the corner where the stroke makes the volumes largest.
         y_dense = np.linspace(-y_lim, y_lim, 1441)
         corner_vals = np.asarray(phi_s.map(y_dense.size)(
-            np.vstack([np.full_like(y_dense, corner["p_N"]), np.full_like(y_dense, corner["p_P"]), 0 * y_dense, y_dense])
+            np.vstack([np.full_like(y_dense, corner["p_N"]), np.full_like(y_dense, corner["p_P"]), 0 * y_dense,
+                       y_dense])
         )).ravel()
         jy = int(np.argmin(corner_vals))
         corner["y"] = float(y_dense[jy])
@@ -346,8 +347,10 @@ def format_certificate(c: Certificate) -> str:
         lines += [
             f"    sign u = {s.sign:+d}: grid min {s.grid_min:10.3f} at p_N = {g['p_N'] / bar:.3f} bar, "
             f"p_P = {g['p_P'] / bar:.3f} bar, y = {g['y'] * 1e3:+.1f} mm",
-            f"                 interval lower bound {s.interval_min:10.3f} (branch and bound, {c.boxes} leaf boxes, both signs)",
-            f"                 vanishing corner p_N = {s.corner['p_N'] / bar:g} bar, p_P = {s.corner['p_P'] / bar:g} bar,"
+            f"                 interval lower bound {s.interval_min:10.3f} "
+            f"(branch and bound, {c.boxes} leaf boxes, both signs)",
+            f"                 vanishing corner p_N = {s.corner['p_N'] / bar:g} bar, "
+            f"p_P = {s.corner['p_P'] / bar:g} bar,"
             f" y = {s.corner['y'] * 1e3:+g} mm: Phi = {s.corner_phi:.3f}",
         ]
     if c.certified_subdomain:
@@ -360,5 +363,6 @@ def format_certificate(c: Certificate) -> str:
     lines.append(f"  ISO 6358 bench valve: psi(p_max, +) = {t['psi_pos_at_p_max']:.3g}, psi(p_min, -) = "
                  f"{t['psi_neg_at_p_min']:.3g} kg/(s V): the true Phi vanishes at those corners; the fitted "
                  "polynomials do not reach 0 there")
-    lines.append(f"  certified boxes: {100 * c.certified_fraction:.1f} % of the domain (Phi >= {c.phi_min_bound:g}, both signs)")
+    lines.append(f"  certified boxes: {100 * c.certified_fraction:.1f} % of the domain "
+                 f"(Phi >= {c.phi_min_bound:g}, both signs)")
     return "\n".join(lines)

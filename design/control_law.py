@@ -110,7 +110,7 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
     (rest at the nominal pressure) and the caller's output is replaced by the
     fallback, so no NaN or Inf can enter the output or the state.
     """
-    g, pl = params.guard, params.plant
+    g = params.guard
     nonfinite = ca.logic_not(_all([_finite(meas[i]) for i in range(len(MEAS_NAMES))]))
     band = ca.logic_not(_all([ca.logic_and(meas[i] >= g.p_lo, meas[i] <= g.p_hi) for i in (0, 1)]))
     stroke = ca.logic_not(ca.fabs(meas[3]) <= g.y_abs)
@@ -122,9 +122,10 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
     p_safe = 0.5 * (g.p_lo + g.p_hi)
     safe_meas = ca.vertcat(p_safe, p_safe, 0.0, 0.0, 0.0)
     safe_ref = ca.SX.zeros(len(REF_NAMES))
-    bits = _bits((nonfinite, STATUS_MEAS_NONFINITE), (ca.logic_and(band, ca.logic_not(nonfinite)), STATUS_PRESSURE_BAND),
-                 (ca.logic_and(stroke, ca.logic_not(nonfinite)), STATUS_STROKE),
-                 (ca.logic_and(rng, ca.logic_not(nonfinite)), STATUS_MEAS_RANGE), (ref_bad, STATUS_REF_INVALID))
+    finite = ca.logic_not(nonfinite)
+    bits = _bits((nonfinite, STATUS_MEAS_NONFINITE), (ca.logic_and(band, finite), STATUS_PRESSURE_BAND),
+                 (ca.logic_and(stroke, finite), STATUS_STROKE),
+                 (ca.logic_and(rng, finite), STATUS_MEAS_RANGE), (ref_bad, STATUS_REF_INVALID))
     ok = ca.logic_and(meas_ok, ref_ok)
     return Guard(meas_ok=meas_ok, ref_ok=ref_ok, bits=bits,
                  meas=ca.if_else(ok, meas, safe_meas), ref=ca.if_else(ok, ref, safe_ref))

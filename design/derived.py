@@ -45,6 +45,6 @@ def actuator_terms(params: Params) -> ActuatorTerms:
         nf=nf,
         Phi=ca.Function("Phi", [m.x, m.su], [nf.Phi], ["x", "su"], ["Phi"]),
         Psi=ca.Function("Psi", [m.x], [nf.Psi], ["x"], ["Psi"]),
-        Lambda=ca.Function("Lambda", [ca.vertcat(F, dF)], [ca.substitute(nf.Lambda, nf.w[2:], ca.SX.zeros(nf.w.numel() - 2))],
-                           ["F"], ["Lambda"]),
+        Lambda=ca.Function("Lambda", [ca.vertcat(F, dF)],
+                           [ca.substitute(nf.Lambda, nf.w[2:], ca.SX.zeros(nf.w.numel() - 2))], ["F"], ["Lambda"]),
     )

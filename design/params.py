@@ -166,7 +166,8 @@ def _build(cls: type, table: Any, prefix: str) -> Any:
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(table) - known)
     if unknown:
-        raise ValueError(f"{prefix}.{unknown[0]} = {table[unknown[0]]!r}: unknown key; allowed keys are {sorted(known)}")
+        key = unknown[0]
+        raise ValueError(f"{prefix}.{key} = {table[key]!r}: unknown key; allowed keys are {sorted(known)}")
     kwargs: dict[str, Any] = {}
     for f in fields(cls):
         name = f"{prefix}.{f.name}"

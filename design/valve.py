@@ -116,7 +116,7 @@ def _positive_interval(c_pos: np.ndarray, c_neg: np.ndarray, lo: float, hi: floa
                 cuts.append(float(root.real))
     cuts = sorted(set(cuts))
     best = (lo, lo)
-    for a, b in zip(cuts[:-1], cuts[1:]):
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
         mid = np.array([0.5 * (a + b)]) * BAR
         if polyval(c_pos, mid)[0] > 0 and polyval(c_neg, mid)[0] > 0 and b - a > best[1] - best[0]:
             best = (a, b)

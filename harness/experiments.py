@@ -14,8 +14,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from design import params as params_mod
 from design.params import Params
 from harness.simulate import CONSTANT, PAPER_FORCE, SINE, Force, Reference, Run, SymbolicController, metrics, simulate
