@@ -16,7 +16,18 @@ from pathlib import Path
 
 from design import params as params_mod
 from design.params import Params
-from harness.simulate import CONSTANT, PAPER_FORCE, SINE, Force, Reference, Run, SymbolicController, metrics, simulate
+from harness.simulate import (
+    CONSTANT,
+    PAPER_FORCE,
+    SINE,
+    ControllerLike,
+    Force,
+    Reference,
+    Run,
+    SymbolicController,
+    metrics,
+    simulate,
+)
 
 T_FS = (1.0, 2.0, 3.0)
 REFERENCES = {"sine": SINE, "constant": CONSTANT}
@@ -35,14 +46,14 @@ class Case:
         return f"{self.controller}/{self.reference}/tF={self.t_F:g}s/{self.valve}/F={self.force.amp:g}N"
 
 
-def make_controller(params: Params, kind: str, backend: str) -> SymbolicController:
+def make_controller(params: Params, kind: str, backend: str) -> ControllerLike:
     """The symbolic CasADi controller, or the compiled C one (harness.sil)."""
     if backend == "symbolic":
         return SymbolicController(params, kind)
     if backend == "c":
         from harness.sil import CController  # type: ignore[attr-defined]
 
-        return CController(kind)  # type: ignore[no-any-return]
+        return CController(kind, params=params)  # type: ignore[no-any-return]
     raise ValueError(f"controller backend = {backend!r}: allowed values are ['symbolic', 'c']")
 
 

@@ -33,22 +33,11 @@ class ControllerLike(Protocol):
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]: ...
 
 
-class SymbolicController:
-    """The CasADi init/step Functions with the state kept in Python."""
+def SymbolicController(params: Params, kind: str = "proposed") -> ControllerLike:
+    """The CasADi init/step Functions with the state kept in Python (harness.sil's twin of the C one)."""
+    from harness.sil import SymbolicController as Twin
 
-    def __init__(self, params: Params, kind: str = "proposed") -> None:
-        self.ctrl = control_law.build(params, kind)
-        self.kind = kind
-        self.state = np.zeros(len(control_law.STATE_NAMES))
-
-    def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> None:
-        state, _ = self.ctrl.init(t_F, meas, ref)
-        self.state = np.asarray(state).ravel()
-
-    def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
-        u, nxt, diag = self.ctrl.step(self.state, meas, ref)
-        self.state = np.asarray(nxt).ravel()
-        return float(u), np.asarray(diag).ravel()
+    return Twin(kind, params=params)
 
 
 @dataclass(frozen=True)
