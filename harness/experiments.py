@@ -138,6 +138,42 @@ def write_tables(rows: list[dict[str, str]], out: Path, note: str) -> None:
     (out / "metrics.md").write_text("\n".join(lines) + "\n")
 
 
+GAIN_VARIANTS = (
+    ("paper gains k1 = 700, k2 = 1000; explicit Euler; u_d = -z", 700.0, 1000.0, "explicit", 0.0),
+    ("paper gains; implicit observer; u_d = -z", 700.0, 1000.0, "implicit", 0.0),
+    ("paper gains; implicit; z extrapolated one sample", 700.0, 1000.0, "implicit", 1.0),
+    ("k2 = 1500 > rho; implicit; u_d = -z", 700.0, 1500.0, "implicit", 0.0),
+)
+
+
+def gain_study(params: Params, out: Path, duration: float) -> str:
+    """What the paper's gains as read do (spec section 9), next to this project's choices."""
+    from dataclasses import replace
+
+    lines = ["# Observer gains and discretisation (sine reference, t_F = 2 s, F_ext = 500 sin(0.5 t) N)\n",
+             f"{duration:g} s runs, matched plant, ideal sensors.\n",
+             "| variant | max abs(sigma) after t_F + 0.1 s [mm] | total variation of u [V] | sat. time [s] |",
+             "|---|---|---|---|"]
+    variants = [*GAIN_VARIANTS, ("this project: " + f"k1 = {params.controller.k1:g}, k2 = {params.controller.k2:g}, "
+                                 f"{params.controller.observer}, z extrapolation {params.controller.z_extrapolation:g}",
+                                 params.controller.k1, params.controller.k2, params.controller.observer,
+                                 params.controller.z_extrapolation)]
+    for name, k1, k2, scheme, ze in variants:
+        q = replace(params, controller=replace(params.controller, k1=k1, k2=k2, observer=scheme, z_extrapolation=ze))
+        print(f"gain study: {name}", flush=True)
+        try:
+            r = simulate(q, SymbolicController(q, "proposed"), t_F=2.0, duration=duration, reference=SINE,
+                         force=PAPER_FORCE, label=name)
+            m = metrics(r, q.controller.Ts)
+            lines.append(f"| {name} | {m['max_sigma_after_tF_0.1'] * 1e3:.3f} | {m['total_variation_u']:.4g} | "
+                         f"{m['time_saturated']:.3f} |")
+        except RuntimeError as exc:  # a run that leaves the physical domain is a result, not a crash
+            lines.append(f"| {name} | failed: {exc} | | |")
+    text = "\n".join(lines) + "\n"
+    (out / "gains.md").write_text(text)
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m harness.experiments", description=__doc__)
     ap.add_argument("--out", type=Path, default=Path("report"), help="output folder")
@@ -169,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
         report(f"wrote {path}")
     report(f"wrote {args.out / 'metrics.md'} and {args.out / 'metrics.csv'}")
     print((args.out / "metrics.md").read_text())
+    if args.controller == "symbolic":
+        print(gain_study(p, args.out, min(args.duration, 10.0)))
     return 0
 
 
