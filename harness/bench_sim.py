@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -28,6 +29,7 @@ import numpy as np
 SIMULATORS = ("fast", "reference", "scipy")
 SCIPY_RTOL = 1e-6  # solve_ivp tolerances a first-time user picks (defaults are 1e-3 / 1e-6)
 SCIPY_ATOL = 1e-9
+FAST_DECIMATION = 10  # the fast simulator records every 10th sample (as in campaigns); accuracy is compared there
 
 
 def _maxrss_mb() -> float:
@@ -78,7 +80,8 @@ def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
     info: dict = {"name": name, "repeats": repeats}
     if name == "fast":
         t0 = time.perf_counter()
-        fsim = fs.FastSim.load(params, fs.Config(kind="proposed", valve="poly", n_samples=n, decimation=1))
+        fsim = fs.FastSim.load(params, fs.Config(kind="proposed", valve="poly", n_samples=n,
+                                                 decimation=FAST_DECIMATION))
         info["build_s"] = time.perf_counter() - t0  # generation + gcc, or cache hit
         p = fs.default_inputs(params, t_F=2.0)
 
@@ -94,14 +97,16 @@ def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
     else:
         raise ValueError(f"simulator {name!r}: allowed are {SIMULATORS}")
     info["rss_setup_mb"] = _maxrss_mb()
-    times = []
+    times, cpu = [], []
     y = np.zeros(n)
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         y = once()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     info["times_s"] = times
     info["median_s"] = float(np.median(times))
+    info["median_cpu_s"] = float(np.median(cpu))
     info["rss_peak_mb"] = _maxrss_mb()
     info["duration"] = duration
     np.save(out, y)
@@ -140,22 +145,28 @@ def main(argv: list[str] | None = None) -> int:
     t_ref = results["reference"]["median_s"]
     print(f"\nOne paper experiment: proposed, poly valve, 0.04 sin t, 500 sin(0.5 t) N, t_F = 2 s, "
           f"{args.duration:g} s simulated; medians.")
-    hdr = (f"{'simulator':<11}{'runs':>5}{'median [s]':>12}{'sim s / wall s':>16}{'vs reference':>14}"
+    hdr = (f"{'simulator':<11}{'runs':>5}{'median [s]':>12}{'cpu [s]':>10}{'sim s / wall s':>16}{'vs reference':>14}"
            f"{'vs scipy':>10}{'max|dy| [m]':>13}{'peak RSS [MB]':>15}{'delta [MB]':>12}")
     print(hdr)
     print("-" * len(hdr))
     t_scipy = results.get("scipy", {}).get("median_s")
     for name in order:
         r = results[name]
-        dy = float(np.max(np.abs(r["y"] - y_ref)))
+        step = len(y_ref) // len(r["y"])  # the fast simulator's records are decimated
+        dy = float(np.max(np.abs(r["y"] - y_ref[::step])))
         vs_scipy = f"{t_scipy / r['median_s']:.1f}x" if t_scipy else "-"
-        print(f"{name:<11}{r['repeats']:>5}{r['median_s']:>12.4f}{args.duration / r['median_s']:>16.1f}"
+        print(f"{name:<11}{r['repeats']:>5}{r['median_s']:>12.4f}{r['median_cpu_s']:>10.4f}"
+              f"{args.duration / r['median_s']:>16.1f}"
               f"{t_ref / r['median_s']:>13.1f}x{vs_scipy:>10}{dy:>13.2e}{r['rss_peak_mb']:>15.1f}"
               f"{r['rss_peak_mb'] - r['rss_setup_mb']:>12.1f}")
     if "fast" in results:
         print(f"\nfast: library build/load {results['fast']['build_s']:.2f} s (cache under build/fastsim/); "
               f"run times {', '.join(f'{t * 1e3:.1f}' for t in sorted(results['fast']['times_s'])[:5])} ms (best 5)")
     print(f"scipy: solve_ivp RK45, rtol = {SCIPY_RTOL:g}, atol = {SCIPY_ATOL:g}, one call per 1 ms sample")
+    print(f"max|dy|: against the reference at every sample (fast: at its records, every {FAST_DECIMATION} ms); "
+          f"peak RSS: of the process running the simulator (includes building the CasADi Functions); "
+          f"delta: growth during the timed runs; 1-min load average now {os.getloadavg()[0]:.2f} on "
+          f"{os.cpu_count()} CPUs")
     return 0
 
 
