@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit report report-c bench campaign fmu target clean
+.PHONY: venv codegen test lint verify fit report report-c bench campaign fuzz fmu target misra clean
 
 venv: $(STAMP)
 
@@ -47,6 +47,20 @@ bench: venv
 
 campaign: venv
 	$(PYTHON) -m harness.campaign --n 40 --seed 1 --out report/campaign
+
+## fuzz: >= 100,000 generated inputs through the C step, normal and ASan+UBSan builds (build/fuzz/)
+fuzz: venv
+	$(PYTHON) -m pytest -q tests/test_fuzz.py
+
+## target: Cortex-M4F cross-build (double and float): code size and worst-case stack of the step
+target: venv
+	$(PYTHON) -m codegen.target
+
+fmu: venv
+	$(PYTHON) -m codegen.fmu
+
+misra: venv
+	$(PYTHON) -m codegen.misra
 
 clean:
 	rm -rf build report
