@@ -235,8 +235,9 @@ def analyse(obj: Path, prefix: str, precision: str) -> Result:
                   callees=tuple(sorted(callees)))
 
 
-def build_all(precisions: tuple[str, ...] = ("double", "float"), out: Path = ARM_DIR) -> list[Result]:
-    """Cross-compile and analyse every controller in every precision."""
+def build_all(precisions: tuple[str, ...] = ("double", "float"), out: Path = ARM_DIR,
+              prefixes: tuple[str, ...] | None = None) -> list[Result]:
+    """Cross-compile and analyse the controllers (default: all of codegen.generate.TARGETS) in each precision."""
     results = []
     for precision in precisions:
         if precision == "double":
@@ -248,6 +249,8 @@ def build_all(precisions: tuple[str, ...] = ("double", "float"), out: Path = ARM
         else:
             raise ValueError(f"precision = {precision!r}: allowed values are 'double', 'float'")
         for t in TARGETS:
+            if prefixes is not None and t.prefix not in prefixes:
+                continue
             obj = compile_object(src, t.prefix, out / precision, precision)
             results.append(analyse(obj, t.prefix, precision))
     return results

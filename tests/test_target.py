@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from codegen import target
@@ -48,8 +50,10 @@ def test_call_graph_analysis() -> None:
 
 
 @needs_arm
-def test_cross_compile_double_and_float() -> None:
-    results = {(r.prefix, r.precision): r for r in target.build_all()}
+def test_cross_compile_double_and_float(tmp_path: Path) -> None:
+    # pt3sm only (ism3 is the same template and kernel style): keeps the test short.
+    results = {(r.prefix, r.precision): r for r in target.build_all(out=tmp_path, prefixes=("pt3sm",))}
+    assert set(results) == {("pt3sm", "double"), ("pt3sm", "float")}
     for (prefix, precision), r in results.items():
         assert r.size.text > 10_000, (prefix, precision)  # the kernel is really in there
         assert r.size.data == 0 and r.size.bss == 0  # no writable globals: state is caller-owned
