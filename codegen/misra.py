@@ -17,6 +17,7 @@ headlines in :data:`RULES` are paraphrases.
 from __future__ import annotations
 
 import argparse
+import difflib
 import hashlib
 import re
 import shutil
@@ -41,6 +42,7 @@ BASE_ARGS = ("--addon=misra", "--std=c99", "--language=c", "--max-configs=1", f"
 
 # (category, paraphrased headline) of the MISRA C:2012 rules likely to appear.
 RULES: dict[str, tuple[str, str]] = {
+    "2.2": ("required", "no dead code"),
     "2.5": ("advisory", "unused macro definition"),
     "2.7": ("advisory", "unused function parameter"),
     "5.9": ("advisory", "identifier with internal linkage should be unique"),
@@ -57,6 +59,7 @@ RULES: dict[str, tuple[str, str]] = {
     "10.6": ("required", "composite expression assigned to a wider essential type"),
     "10.8": ("required", "composite expression cast to a different or wider essential type"),
     "11.5": ("advisory", "conversion from pointer to void into pointer to object"),
+    "11.9": ("required", "NULL shall be the only null pointer constant"),
     "12.1": ("advisory", "operator precedence should be explicit"),
     "12.3": ("advisory", "comma operator should not be used"),
     "13.4": ("advisory", "result of an assignment should not be used"),
@@ -64,6 +67,7 @@ RULES: dict[str, tuple[str, str]] = {
     "15.5": ("advisory", "function should have a single point of exit at the end"),
     "15.6": ("required", "body of an iteration/selection statement shall be a compound statement"),
     "15.7": ("required", "if ... else if shall end with an else"),
+    "16.6": ("required", "every switch shall have at least two clauses"),
     "17.7": ("required", "value returned by a non-void function shall be used"),
     "17.8": ("advisory", "function parameter should not be modified"),
     "18.4": ("advisory", "pointer arithmetic with +, -, +=, -="),
@@ -82,76 +86,43 @@ WRAPPER_NOTES: dict[str, str] = {
            "constants, state indices) and are used by the caller (e.g. examples/loop_1ms.c), not by the "
            "translation unit that is checked here. A project-wide run with the application shows them used.",
     "12.3": "Fix: several declarators in one declaration (`double m[..], r[..], kernel_status = 0.0;`), which the "
-            "addon reports as a comma. Diff A below declares one object per line.",
+            "addon reports as a comma. Fix A of the patch below declares one object per line.",
     "uninitvar": "Not MISRA (cppcheck core), false positive: `x_next` and `diag` are written by the kernel through "
-                 "`res[1]`, `res[2]`; cppcheck does not follow the writes through the pointer array. Diff B "
+                 "`res[1]`, `res[2]`; cppcheck does not follow the writes through the pointer array. Fix B "
                  "zero-initialises them (22 stores per step, `{0}` form) if a clean cppcheck run is wanted.",
 }
 
-WRAPPER_DIFFS = """\
-Diff A (rule 12.3), codegen/templates/api.c.in:
+TEMPLATE_C = Path(__file__).with_name("templates") / "api.c.in"
 
-```diff
-@@ uint32_t ${P}_init(${P}_state *state, double t_F, const ${P}_meas *meas, const ${P}_ref *ref)
- {
--    double m[${PU}_NMEAS], r[${PU}_NREF], kernel_status = 0.0;
-+    double m[${PU}_NMEAS];
-+    double r[${PU}_NREF];
-+    double kernel_status = 0.0;
-     const double *arg[${INIT_SZ_ARG}];
-@@ uint32_t ${P}_step(${P}_state *state, const ${P}_meas *meas, const ${P}_ref *ref, ${P}_output *out)
- {
--    double m[${PU}_NMEAS], r[${PU}_NREF], u = 0.0, x_next[${PU}_NX], diag[${PU}_NDIAG];
-+    double m[${PU}_NMEAS];
-+    double r[${PU}_NREF];
-+    double u = 0.0;
-+    double x_next[${PU}_NX];
-+    double diag[${PU}_NDIAG];
-     const double *arg[${STEP_SZ_ARG}];
-```
 
-Diff B (cppcheck uninitvar, optional), on top of diff A:
+def wrapper_diff(template: Path = TEMPLATE_C) -> str:
+    """Diffs A and B as one unified diff of the wrapper template (``git apply``-able from the repository root).
 
-```diff
--    double x_next[${PU}_NX];
--    double diag[${PU}_NDIAG];
-+    double x_next[${PU}_NX] = {0};
-+    double diag[${PU}_NDIAG] = {0};
-```
+    A (rule 12.3): one declarator per declaration. B (cppcheck uninitvar, optional):
+    ``x_next`` and ``diag`` zero-initialised with ``{0}``, the form rule 9.3 exempts.
+    """
+    old = template.read_text()
+    new = apply_wrapper_fixes(old)
+    rel = template.resolve().relative_to(ROOT).as_posix()
+    return "".join(difflib.unified_diff(old.splitlines(keepends=True), new.splitlines(keepends=True),
+                                        f"a/{rel}", f"b/{rel}"))
 
-(`{0}`, not `{0.0}`: rule 9.3 forbids partial array initialisers except the `{0}` form.)
-With A and B applied, the wrapper-only run leaves rule 2.5 only (checked by `tests/test_misra.py`).
-"""
+
 
 GENERATED_NOTES: dict[str, str] = {
-    "2.5": "CasADi defines helper macros (`casadi_f0`, `casadi_s0`, ...) for every symbol it may use.",
-    "2.7": "CasADi's fixed kernel signature: `iw` and `mem` are unused by an SX kernel.",
-    "5.9": "The same static helper names are generated into each kernel.",
-    "7.2": "Sparsity patterns and sizes are plain integer literals.",
-    "8.4": "The `P_cs__casadi_version`-style query functions are defined without a prior declaration.",
-    "8.7": "Kernel entry points are external in CasADi's model; here they are made static by the wrapper "
-           "(`#define CASADI_SYMBOL_EXPORT static inline`), which the addon sees as the macro, not the linkage.",
-    "8.9": "The sparsity arrays `casadi_s*` are file-scope constants used by one function.",
-    "10.1": "Logic results (`&&`, `!`, comparisons) are stored in real-valued work variables and reused as reals.",
-    "10.3": "Comparison and logic results (int) assigned to `casadi_real` work slots.",
-    "10.4": "Mixed int/real operands where a logic result enters arithmetic (`if_else` lowered to `c ? a : 0`).",
-    "10.5": "Casts between `casadi_real` and `int` in the size queries.",
-    "10.8": "Cast of composite expressions in the query functions.",
-    "12.1": "CasADi emits minimal parentheses (`w[1]*w[2]+w[3]`).",
-    "13.4": "Chained assignments in generated copy loops.",
-    "14.4": "Real values used as conditions (`w[3] ? a : b`, `if (res[0]!=0)` pointers, `arg[1] ? arg[1][0] : 0`).",
-    "15.5": "Early `return` in helper functions (e.g. the work-size queries).",
-    "15.6": "Single-statement `if` bodies without braces (`if (res[0]!=0) res[0][0]=w[1];`).",
-    "17.7": "Return values of helpers ignored.",
-    "17.8": "Helper functions modify their parameters.",
-    "18.4": "Pointer arithmetic on the work array.",
-    "20.1": "Not in the kernel itself: the wrapper includes the kernel after a `#pragma`.",
-    "20.5": "`#undef` in the prefix machinery.",
-    "20.7": "The `CASADI_PREFIX(ID)` concatenation macro.",
-    "20.9": "`#if __STDC_VERSION__ < 199901L` pre-C99 shims test identifiers that may be undefined.",
+    "2.2": "Dead code: `*sz_iw = 0*sizeof(casadi_int)` in the `_work` query (a zero-sized integer work area).",
+    "2.5": "`CASADI_NAMESPACE_CONCAT`, used only when `CASADI_CODEGEN_PREFIX` is defined.",
+    "2.7": "CasADi's fixed kernel signature: `iw` and `mem` are unused by an SX kernel; `mem` of `_release`.",
+    "8.9": "A file-scope sparsity array (`casadi_s4`) used by one sparsity query function.",
+    "10.4": "`3*sizeof(const casadi_real*)` in the `_work` query (signed constant times size_t); in ism3 also "
+            "`casadi_sign`: `x<0 ? -1 : x>0 ? 1 : x` mixes int constants with a real.",
+    "11.9": "`0` as the null pointer constant where the kernel tests its argument/result pointers: "
+            "`w[0]=arg[1]? arg[1][0] : 0;`, `if (res[0]!=0) res[0][0]=w[1];` (CasADi allows NULL to skip an "
+            "input or output; the wrapper always passes all of them).",
+    "14.4": "Pointers as conditions in the `_work` query: `if (sz_arg) *sz_arg = ...`.",
+    "15.5": "`return` inside the `switch` cases of the name/sparsity/default query functions.",
+    "16.6": "`switch (i) { default: return 0; }` in the `_default_in` queries (fewer than two clauses).",
     "20.10": "`##` in the `CASADI_PREFIX` symbol-prefix macro.",
-    "21.1": "`_CASADI_NAMESPACE_CONCAT` starts with an underscore and a capital: a reserved identifier.",
-    "21.2": "Reserved-identifier declarations in the generated prefix machinery.",
 }
 
 
@@ -248,7 +219,7 @@ def check_wrapper(prefix: str, src: Path = GENERATED) -> list[Finding]:
 
 
 def apply_wrapper_fixes(c_text: str) -> str:
-    """Diffs A and B of :data:`WRAPPER_DIFFS` applied to a rendered wrapper ``P.c`` (to verify they work)."""
+    """Fixes A and B of :func:`wrapper_diff` applied to a rendered wrapper ``P.c`` (to verify they work)."""
     out = []
     for line in c_text.splitlines():
         m = re.fullmatch(r"(\s+)double (.+);", line)
@@ -273,8 +244,16 @@ def check_wrapper_fixed(prefix: str, src: Path = GENERATED) -> list[Finding]:
 
 
 def check_generated(prefix: str, src: Path = GENERATED) -> list[Finding]:
-    """Findings located in ``P_kernel.inc`` when the real translation unit is checked (slow, cached)."""
-    found = run_cppcheck(src / f"{prefix}.c", src)
+    """Findings located in ``P_kernel.inc`` when the real translation unit is checked (slow, cached).
+
+    Run on a private copy: the addon writes dump files next to the sources, and two runs
+    in one directory share them.
+    """
+    with tempfile.TemporaryDirectory(prefix="misra-generated-") as tmp_s:
+        tmp = Path(tmp_s)
+        for name in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_kernel.inc"):
+            shutil.copyfile(src / name, tmp / name)
+        found = run_cppcheck(tmp / f"{prefix}.c", tmp)
     return [f for f in found if f.file == f"{prefix}_kernel.inc"]
 
 
@@ -286,24 +265,72 @@ def _rule_key(rule: str) -> tuple[int, ...]:
     return tuple(int(x) for x in rule.split(".")) if re.fullmatch(r"\d+(\.\d+)*", rule) else (999,)
 
 
-def _count_table(c: Counter[str], notes: dict[str, str]) -> list[str]:
-    rows = ["| rule | category | headline | count | why it remains |", "|---|---|---|---:|---|"]
+_FUNC_DEF = re.compile(r"^(?:static |CASADI_SYMBOL_EXPORT )[^;=]*?\b(\w+)\s*\([^;]*\)\s*\{")
+
+
+def enclosing(f: Finding, src: Path) -> str:
+    """Name of the function a finding is in ("file scope" outside functions), by the last definition above it."""
+    p = src / f.file
+    if not p.exists():
+        return "?"
+    name = "file scope"
+    depth = 0
+    for line in p.read_text().splitlines()[:f.line]:
+        m = _FUNC_DEF.match(line)
+        if m and depth == 0:
+            name = m.group(1)
+        depth += line.count("{") - line.count("}")
+        if depth == 0 and not m:
+            name = "file scope"
+    return name
+
+
+def _count_table(c: Counter[str], notes: dict[str, str], where: dict[str, set[str]] | None = None) -> list[str]:
+    if where is not None:
+        rows = ["| rule | category | headline | count | where | why it remains |", "|---|---|---|---:|---|---|"]
+    else:
+        rows = ["| rule | category | headline | count | why it remains |", "|---|---|---|---:|---|"]
     for rule in sorted(c, key=lambda r: (_rule_key(r), r)):
         cat, head = RULES.get(rule, ("core" if not re.match(r"\d", rule) else "?", ""))
         if not re.match(r"\d", rule):
             cat, head = "cppcheck", "not a MISRA rule"
         note = notes.get(rule, "").replace("|", "\\|").replace("\n", " ")
-        rows.append(f"| {rule} | {cat} | {head} | {c[rule]} | {note} |")
-    rows.append(f"| **total** | | | {sum(c.values())} | |")
+        loc = ""
+        if where is not None:
+            fns = sorted(where.get(rule, set()))
+            loc = " " + (", ".join(f"`{x}`" for x in fns[:4]) + (f" +{len(fns) - 4}" if len(fns) > 4 else "")) + " |"
+        rows.append(f"| {rule} | {cat} | {head} | {c[rule]} |{loc} {note} |")
+    rows.append(f"| **total** | | | {sum(c.values())} |{' |' if where is not None else ''} |")
     return rows
 
 
-def report(wrapper: dict[str, list[Finding]], generated: dict[str, list[Finding]] | None) -> str:
+def _digest(src: Path) -> str:
+    h = hashlib.sha256()
+    for t in TARGETS:
+        for suffix in (".c", ".h", "_kernel.inc"):
+            p = src / f"{t.prefix}{suffix}"
+            h.update(p.read_bytes() if p.exists() else b"")
+    return h.hexdigest()[:16]
+
+
+def _source_line(f: Finding, src: Path) -> str:
+    p = src / f.file
+    if not p.exists():
+        return ""
+    text = p.read_text().splitlines()
+    line = text[f.line - 1].strip() if 0 < f.line <= len(text) else ""
+    return (line[:90] + " ...") if len(line) > 90 else line
+
+
+def report(wrapper: dict[str, list[Finding]], generated: dict[str, list[Finding]] | None,
+           src: Path = GENERATED) -> str:
     """The docs/misra_report.md text."""
     lines = ["# MISRA C:2012 check (cppcheck MISRA addon)", "",
              "Generated by `python -m codegen.misra` (codegen/misra.py); do not edit by hand.", "",
              f"Tool: {cppcheck_version()}, `cppcheck {' '.join(BASE_ARGS)}`. No rule-text file: rule numbers "
              "only; the headlines are paraphrases.", "",
+             f"Sources: `{src.resolve().relative_to(ROOT).as_posix() if src.resolve().is_relative_to(ROOT) else src}`"
+             f", sha256 of the .c, .h, _kernel.inc `{_digest(src)}`.", "",
              "Scope: the addon checks what cppcheck can check statically (a subset of the guidelines; directives "
              "and undecidable rules need review). Counts are per controller prefix.", ""]
     lines += ["## Hand-written wrapper (`P.c`, `P.h` from codegen/templates/)", "",
@@ -313,9 +340,15 @@ def report(wrapper: dict[str, list[Finding]], generated: dict[str, list[Finding]
                                                                                       WRAPPER_NOTES), "",
                   "Each finding:", ""]
         for f in sorted(found, key=lambda f: (f.file, f.line, f.column)):
-            lines.append(f"- `{f.file}:{f.line}:{f.column}` {f.id} ({f.severity})")
+            lines.append(f"- `{f.file}:{f.line}:{f.column}` {f.id} ({f.severity}): `{_source_line(f, src)}`")
         lines.append("")
-    lines += ["### Proposed fixes", "", WRAPPER_DIFFS]
+    lines += ["### Proposed fixes", "",
+              "One patch of codegen/templates/api.c.in (the wrapper `P.c` is rendered from it; `make codegen` "
+              "regenerates). A (rule 12.3): one declarator per declaration. B (cppcheck uninitvar, optional): "
+              "`x_next` and `diag` zero-initialised with `{0}` (rule 9.3 forbids partial initialisers except "
+              "this form; `{0.0}` would raise 9.3). With the patch the wrapper-only run leaves rule 2.5 only "
+              "(checked by tests/test_misra.py on the rendered wrapper).", "",
+              "```diff", wrapper_diff().rstrip("\n"), "```", ""]
     lines += ["## Generated kernel (`P_kernel.inc`, CasADi CodeGenerator)", ""]
     if generated is None:
         lines += ["Not run (`--wrapper-only`).", ""]
@@ -325,8 +358,17 @@ def report(wrapper: dict[str, list[Finding]], generated: dict[str, list[Finding]
                   "reason. None of it is undefined behaviour: the kernel is straight-line arithmetic on a "
                   "caller-owned work array, no dynamic memory, no recursion, no library calls beyond <math.h>.", ""]
         for prefix, found in generated.items():
-            lines += [f"### {prefix}", "", f"<!-- counts generated {prefix} -->",
-                      *_count_table(counts(found), GENERATED_NOTES), ""]
+            where: dict[str, set[str]] = {}
+            for f in found:
+                where.setdefault(f.rule, set()).add(enclosing(f, src))
+            k = f"{prefix}_cs_"
+            in_law = [f for f in found if enclosing(f, src) in ("casadi_f0", "casadi_f1")]
+            lines += [f"### {prefix}", "",
+                      f"{len(found)} findings; {len(in_law)} of them in the arithmetic of the control law "
+                      "(`casadi_f0` = init, `casadi_f1` = step), the rest in helpers, the prefix macros and the "
+                      f"metadata queries (`{k}*_name_in`, `{k}*_work`, `{k}*_sparsity_*`, ...) that the wrapper "
+                      "never calls.", "",
+                      f"<!-- counts generated {prefix} -->", *_count_table(counts(found), GENERATED_NOTES, where), ""]
     return "\n".join(lines)
 
 
@@ -362,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
         if generated is not None:
             print(f"{p} generated: {dict(sorted(counts(generated[p]).items()))}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(report(wrapper, generated))
+    a.out.write_text(report(wrapper, generated, a.src))
     print(f"wrote {a.out}")
     return 0
 
