@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -65,11 +66,10 @@ class FMUController:
 
 def test_fmpy_validate_accepts(fmu_path: Path) -> None:
     assert validate_fmu(str(fmu_path)) == []
-    if shutil.which("fmpy"):
-        import subprocess
-
-        proc = subprocess.run(["fmpy", "validate", str(fmu_path)], capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
+    # The CLI the brief names (`fmpy validate`), through this interpreter so the venv's fmpy is used.
+    proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(fmu_path)], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0 and "No problems found" in proc.stdout, proc.stdout + proc.stderr
 
 
 def test_model_description(unzipped: tuple[object, str]) -> None:
