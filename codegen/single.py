@@ -271,6 +271,7 @@ class Accuracy:
     max_sigma_float: float  # m: max |y - y_ref| after t_F + 0.1 s, float controller
     max_sigma_double: float  # m: the same, double controller
     max_dstate_rel: float  # largest relative controller-state difference at the end of the run
+    max_u: float = math.nan  # V: max |u_double|, the scale of max_du
 
     @property
     def sigma_ok(self) -> bool:
@@ -279,7 +280,7 @@ class Accuracy:
 
     def lines(self) -> list[str]:
         return [f"paper experiment (0.04 sin t, F_ext 500 sin 0.5t, t_F = 2 s), {self.duration:g} s closed loop:",
-                f"  max |u_float - u_double|          = {self.max_du:.3e} V",
+                f"  max |u_float - u_double|          = {self.max_du:.3e} V (max |u| = {self.max_u:.3g} V)",
                 f"  max |y_float - y_double|          = {self.max_dy:.3e} m",
                 f"  max |sigma| after t_F+0.1, float  = {self.max_sigma_float:.3e} m",
                 f"  max |sigma| after t_F+0.1, double = {self.max_sigma_double:.3e} m",
@@ -305,7 +306,8 @@ def compare(duration: float = 6.0, params: Params | None = None, kind: str = "pr
     return Accuracy(duration=duration, max_du=float(np.max(np.abs(rf.u - rd.u))),
                     max_dy=float(np.max(np.abs(rf.x[:, 3] - rd.x[:, 3]))),
                     max_sigma_float=float(sig_f.max()) if sig_f.size else math.nan,
-                    max_sigma_double=float(sig_d.max()) if sig_d.size else math.nan, max_dstate_rel=rel)
+                    max_sigma_double=float(sig_d.max()) if sig_d.size else math.nan, max_dstate_rel=rel,
+                    max_u=float(np.max(np.abs(rd.u))))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -73,6 +73,7 @@ class Result:
     size: Size
     stacks: dict[str, Stack] = field(default_factory=dict)
     callees: tuple[str, ...] = ()  # library functions the step calls
+    state_bytes: int = 0  # sizeof(<prefix>_state) on the target (caller-owned RAM)
 
 
 def available() -> bool:
@@ -200,9 +201,25 @@ def compile_object(src: Path, prefix: str, out: Path, precision: str) -> Path:
     return obj
 
 
-def analyse(obj: Path, prefix: str, precision: str) -> Result:
-    """Size and worst-case stack of one cross-compiled object."""
+def state_size(header: Path, prefix: str, precision: str) -> int:
+    """sizeof(<prefix>_state) on ARM EABI from the header's sizes: real x[NX], real w[SZ_W], long long iw[SZ_IW]."""
+    text = header.read_text()
+    sz = {}
+    for key in ("NX", "SZ_W", "SZ_IW"):
+        m = re.search(rf"^#define {prefix.upper()}_{key} (\d+)$", text, flags=re.M)
+        if m is None:
+            raise RuntimeError(f"{header}: no {prefix.upper()}_{key}")
+        sz[key] = int(m.group(1))
+    real = 8 if precision == "double" else 4
+    off = (sz["NX"] + sz["SZ_W"]) * real
+    off = (off + 7) // 8 * 8  # long long is 8-byte aligned on AAPCS
+    return off + 8 * sz["SZ_IW"]
+
+
+def analyse(obj: Path, prefix: str, precision: str, header: Path | None = None) -> Result:
+    """Size and worst-case stack of one cross-compiled object (``header``: its API header, for the state size)."""
     size = parse_size(run([ARM_SIZE, obj]))
+    state_bytes = state_size(header, prefix, precision) if header is not None else 0
     su = parse_su(obj.with_suffix(".su").read_text())
     stacks: dict[str, Stack] = {}
     callees: set[str] = set()
@@ -232,7 +249,7 @@ def analyse(obj: Path, prefix: str, precision: str) -> Result:
         if entry == "step":
             callees = set(calls[name])
     return Result(prefix=prefix, precision=precision, obj=obj, size=size, stacks=stacks,
-                  callees=tuple(sorted(callees)))
+                  callees=tuple(sorted(callees)), state_bytes=state_bytes)
 
 
 def build_all(precisions: tuple[str, ...] = ("double", "float"), out: Path = ARM_DIR,
@@ -252,19 +269,19 @@ def build_all(precisions: tuple[str, ...] = ("double", "float"), out: Path = ARM
             if prefixes is not None and t.prefix not in prefixes:
                 continue
             obj = compile_object(src, t.prefix, out / precision, precision)
-            results.append(analyse(obj, t.prefix, precision))
+            results.append(analyse(obj, t.prefix, precision, src / f"{t.prefix}.h"))
     return results
 
 
 def table(results: list[Result]) -> list[str]:
     """Markdown table of the figures."""
-    rows = ["| controller | precision | text [B] | data [B] | bss [B] | step frame [B] | step worst-case [B] "
-            "| init frame [B] | init worst-case [B] |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    rows = ["| controller | precision | text [B] | data [B] | bss [B] | state [B] | step frame [B] "
+            "| step worst-case [B] | init frame [B] | init worst-case [B] |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results:
         s, i = r.stacks["step"], r.stacks["init"]
-        rows.append(f"| {r.prefix} | {r.precision} | {r.size.text} | {r.size.data} | {r.size.bss} | {s.own} | "
-                    f"{s.total} | {i.own} | {i.total} |")
+        rows.append(f"| {r.prefix} | {r.precision} | {r.size.text} | {r.size.data} | {r.size.bss} | "
+                    f"{r.state_bytes} | {s.own} | {s.total} | {i.own} | {i.total} |")
     return rows
 
 
@@ -301,7 +318,8 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              "float = `build/float/<prefix>.c` from `python -m codegen.single`.", "",
              "## Figures", "", *table(results), "",
              "text/data/bss: `arm-none-eabi-size` of the object (both entry points, `init` and `step`). "
-             "The state (`<prefix>_state`, kernel work area included) is caller-owned and not in bss.", "",
+             "state: `sizeof(<prefix>_state)` on the target (controller state + CasADi work area), caller-owned "
+             "RAM, so not in bss.", "",
              "Frame: the `-fstack-usage` figure of the entry point (all qualifiers `static`). Worst case: the "
              "largest sum of frames along a call chain from the entry point: own functions (the CasADi kernel "
              "function when GCC does not inline it) from the .su file, library callees (libgcc, newlib: no .su "
@@ -324,6 +342,11 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
               "(the analysis raises otherwise).",
               "- Frames of library functions are summed over every stack-reserving instruction of the "
               "function (an upper bound when a function has several prologue paths).",
+              "- Float time counter: the state's time x[T] advances by Ts = 1 ms in float; the accumulated "
+              "rounding is 3.7e-5 s at 2 s and 4.1e-4 s at 10 s (= t_F_max; the nominal-phase test "
+              "`t < t_F - Ts/2` has 5e-4 s of margin), and the counter stops advancing at 32768 s (~9 h), so "
+              "`STATUS_TIME_CLAMP` (1e6 s) is never reached in float. Harmless after t_F (the delta term is off), "
+              "but a float production build should count samples in an integer.",
               "- Exception entry (8 words, 26 with lazy FPU state stacking) and interrupt nesting are "
               "not included; add them for the task's stack budget.",
               "- The figures are for the objects; a linked firmware adds the newlib/libgcc callees' code "

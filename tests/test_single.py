@@ -51,13 +51,13 @@ def test_float_compiles_with_double_promotion_checks(fb: single.FloatBuild, cc: 
 def test_float_closed_loop_accuracy(fb: single.FloatBuild) -> None:
     """Paper experiment, 3 s (the report's figures are for 6 s; see docs/target_report.md).
 
-    Measured on 6 s: max |du| 1.9e-4 V, max |dy| 1.0e-5 m, max |sigma| after t_F + 0.1 s
-    3.7e-4 m (float) vs 3.7e-4 m (double). The bounds below leave ~10-50x margin for
-    compiler/libm differences while still failing if float broke the loop.
+    Measured (6 s): max |du| 2.5e-4 V of max |u| 0.79 V, max |dy| 1.6e-5 m, max |sigma| after
+    t_F + 0.1 s 4.1e-4 m (float) vs 4.0e-4 m (double). The bounds leave ~6-40x margin for
+    compiler/libm and control-law changes while still failing if float broke the loop.
     """
     acc = single.compare(duration=3.0)
     assert acc.max_du > 0.0  # really a different (float) computation
-    assert acc.max_du < 1e-2  # V; u spans several volts
+    assert acc.max_du < 1e-2  # V: ~1 % of max |u|
     assert acc.max_dy < 1e-4  # m
     assert acc.sigma_ok and acc.max_sigma_float < 1e-3
     assert abs(acc.max_sigma_float - acc.max_sigma_double) < 1e-4

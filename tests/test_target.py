@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 
 from codegen import target
+from codegen.generate import GENERATED
 
 needs_arm = pytest.mark.skipif(not target.available(), reason="arm-none-eabi-gcc not installed "
                                "(apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
@@ -61,6 +63,11 @@ def test_cross_compile_double_and_float(tmp_path: Path) -> None:
         assert 0 < step.own <= step.total < 4096
         assert step.chain[0] == (f"{prefix}_step", step.own)
         assert sum(b for _, b in step.chain) == step.total
+    # The ARM layout of the state matches the generator's host figure (same sizes, same alignment).
+    summary = (GENERATED / "SUMMARY.txt").read_text()
+    m = re.search(r"sizeof\(pt3sm_state\) (\d+) B", summary)
+    assert m and results[("pt3sm", "double")].state_bytes == int(m.group(1))
+    assert results[("pt3sm", "float")].state_bytes < results[("pt3sm", "double")].state_bytes
     # The M4F FPU is single precision: double runs in libgcc soft-float, float in FPU instructions.
     pd, pf = results[("pt3sm", "double")], results[("pt3sm", "float")]
     assert any(c.startswith("__aeabi_d") for c in pd.callees)
