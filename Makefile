@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit report report-c bench campaign fuzz fmu target misra clean
+.PHONY: venv codegen test lint verify fit report report-c bench campaign fuzz fmu float target misra clean
 
 venv: $(STAMP)
 
@@ -56,8 +56,14 @@ fuzz: venv
 target: venv
 	$(PYTHON) -m codegen.target
 
+## fmu: FMI 2.0 co-simulation FMU of the proposed controller (build/pt3sm.fmu), validated by FMPy
 fmu: venv
 	$(PYTHON) -m codegen.fmu
+	$(PYTHON) -m fmpy.cli validate build/pt3sm.fmu
+
+## float: single-precision build (build/float/) and its closed-loop accuracy against double
+float: venv
+	$(PYTHON) -m codegen.single --compare
 
 misra: venv
 	$(PYTHON) -m codegen.misra

@@ -61,7 +61,9 @@ static uint32_t ism3_validate_step(const ism3_state *state, double meas[ISM3_NME
 
 uint32_t ism3_init(ism3_state *state, double t_F, const ism3_meas *meas, const ism3_ref *ref)
 {
-    double m[ISM3_NMEAS], r[ISM3_NREF], kernel_status = 0.0;
+    double m[ISM3_NMEAS];
+    double r[ISM3_NREF];
+    double kernel_status = 0.0;
     const double *arg[3];
     double *res[2];
     uint32_t status;
@@ -79,7 +81,11 @@ uint32_t ism3_init(ism3_state *state, double t_F, const ism3_meas *meas, const i
 
 uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref, ism3_output *out)
 {
-    double m[ISM3_NMEAS], r[ISM3_NREF], u = 0.0, x_next[ISM3_NX], diag[ISM3_NDIAG];
+    double m[ISM3_NMEAS];
+    double r[ISM3_NREF];
+    double u = 0.0;
+    double x_next[ISM3_NX] = {0};
+    double diag[ISM3_NDIAG] = {0};
     const double *arg[3];
     double *res[3];
     uint32_t status;

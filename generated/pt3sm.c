@@ -61,7 +61,9 @@ static uint32_t pt3sm_validate_step(const pt3sm_state *state, double meas[PT3SM_
 
 uint32_t pt3sm_init(pt3sm_state *state, double t_F, const pt3sm_meas *meas, const pt3sm_ref *ref)
 {
-    double m[PT3SM_NMEAS], r[PT3SM_NREF], kernel_status = 0.0;
+    double m[PT3SM_NMEAS];
+    double r[PT3SM_NREF];
+    double kernel_status = 0.0;
     const double *arg[3];
     double *res[2];
     uint32_t status;
@@ -79,7 +81,11 @@ uint32_t pt3sm_init(pt3sm_state *state, double t_F, const pt3sm_meas *meas, cons
 
 uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref *ref, pt3sm_output *out)
 {
-    double m[PT3SM_NMEAS], r[PT3SM_NREF], u = 0.0, x_next[PT3SM_NX], diag[PT3SM_NDIAG];
+    double m[PT3SM_NMEAS];
+    double r[PT3SM_NREF];
+    double u = 0.0;
+    double x_next[PT3SM_NX] = {0};
+    double diag[PT3SM_NDIAG] = {0};
     const double *arg[3];
     double *res[3];
     uint32_t status;
