@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml
 codegen: venv
 	$(PYTHON) -m design verify
 	$(PYTHON) -m codegen
+	$(PYTHON) -m codegen.report
 
 ## test: the whole test suite
 test: venv
@@ -42,8 +43,9 @@ report-c: venv codegen
 
 ## bench: controller step timings (C loop, ctypes, CasADi) and closed-loop simulators side by side
 bench: venv
-	$(PYTHON) -m harness.bench_controller
-	$(PYTHON) -m harness.bench_sim
+	mkdir -p docs
+	$(PYTHON) -m harness.bench_controller | tee docs/bench_controller.txt
+	$(PYTHON) -m harness.bench_sim | tee docs/bench_sim.txt
 
 campaign: venv
 	$(PYTHON) -m harness.campaign --n 40 --seed 1 --out report/campaign
