@@ -7,7 +7,6 @@ generated/ with a fresh rendering and exits 1 with a diff when it is stale;
 
 from __future__ import annotations
 
-import argparse
 import difflib
 import sys
 from pathlib import Path
@@ -15,6 +14,7 @@ from pathlib import Path
 from codegen import build
 from codegen.generate import GENERATED, ROOT, Generated, render, summary_text, write_tree
 from design import params as params_mod
+from design.cli import Parser
 
 
 def stale_diff(g: Generated, directory: Path) -> str:
@@ -34,7 +34,7 @@ def stale_diff(g: Generated, directory: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m codegen", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m codegen", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="write the tree here instead of generated/ (no build)")
     ap.add_argument("--check", action="store_true", help="fail with a diff if generated/ is stale")
     ap.add_argument("--no-build", action="store_true", help="generate only")

@@ -15,7 +15,6 @@ over the next interval adds one sample of computation delay.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import shutil
 import sys
@@ -31,6 +30,7 @@ from codegen import build
 from codegen.generate import GENERATED, ROOT, TARGETS
 from design import control_law
 from design import params as params_mod
+from design.cli import Parser
 from design.params import Params
 
 KIND = "proposed"
@@ -248,7 +248,7 @@ def build_fmu(params: Params | None = None, out: Path = FMU_PATH, src: Path = GE
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m codegen.fmu", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m codegen.fmu", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=FMU_PATH, help="the .fmu to write (default build/pt3sm.fmu)")
     a = ap.parse_args(argv)
     path = build_fmu(out=a.out)

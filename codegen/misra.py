@@ -16,7 +16,6 @@ headlines in :data:`RULES` are paraphrases.
 
 from __future__ import annotations
 
-import argparse
 import difflib
 import hashlib
 import re
@@ -31,6 +30,7 @@ from pathlib import Path
 
 from codegen.build import BUILD
 from codegen.generate import GENERATED, ROOT, TARGETS
+from design.cli import Parser
 
 CPPCHECK = "cppcheck"
 CACHE = BUILD / "misra"
@@ -388,7 +388,7 @@ def parse_report(text: str) -> dict[tuple[str, str], dict[str, int]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m codegen.misra", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m codegen.misra", description=__doc__.splitlines()[0])
     ap.add_argument("--wrapper-only", action="store_true", help="skip the slow check of the generated kernel")
     ap.add_argument("--src", type=Path, default=GENERATED, help="directory of the generated sources")
     ap.add_argument("--out", type=Path, default=REPORT, help="report path (default docs/misra_report.md)")

@@ -9,7 +9,6 @@ closed-loop SIL check of the compiled library, the last benchmark figures
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 from codegen import generate
 from design import certificate, control_law
 from design import params as params_mod
+from design.cli import Parser
 from design.params import Params
 
 DOCS = generate.ROOT / "docs"
@@ -135,7 +135,7 @@ def write(text: str, out: Path) -> tuple[Path, Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m codegen.report", description=__doc__)
+    ap = Parser(prog="python -m codegen.report", description=__doc__)
     ap.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH)
     ap.add_argument("--out", type=Path, default=DOCS / "codegen_report.md")
     ap.add_argument("--no-sil", action="store_true", help="skip the fresh lockstep/closed-loop check")

@@ -17,7 +17,6 @@ float and the double controller and prints the accuracy figures.
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import hashlib
 import math
@@ -37,6 +36,7 @@ from codegen import build
 from codegen import generate as gen
 from design import control_law
 from design import params as params_mod
+from design.cli import Parser
 from design.params import Params
 
 FLOAT_DIR = build.BUILD / "float"
@@ -311,7 +311,7 @@ def compare(duration: float = 6.0, params: Params | None = None, kind: str = "pr
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m codegen.single", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m codegen.single", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=FLOAT_DIR, help="output directory (default build/float)")
     ap.add_argument("--compare", action="store_true", help="closed loop float vs double on the paper experiment")
     ap.add_argument("--duration", type=float, default=6.0, help="closed-loop duration [s] for --compare")

@@ -20,7 +20,6 @@ variable-length stack (``sub sp, rN`` raises), interrupts not counted.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import re
 import shutil
@@ -31,6 +30,7 @@ from pathlib import Path
 
 from codegen.build import BUILD, run
 from codegen.generate import GENERATED, ROOT, TARGETS
+from design.cli import Parser
 
 ARM_CC = "arm-none-eabi-gcc"
 ARM_SIZE = "arm-none-eabi-size"
@@ -355,7 +355,7 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m codegen.target", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m codegen.target", description=__doc__.splitlines()[0])
     ap.add_argument("--precision", choices=("double", "float", "both"), default="both")
     ap.add_argument("--no-report", action="store_true", help="print only; do not write docs/target_report.md")
     ap.add_argument("--no-accuracy", action="store_true", help="skip the float vs double closed loop in the report")

@@ -10,20 +10,13 @@ from pathlib import Path
 import numpy as np
 
 from design import params as params_mod
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that answers bad arguments with one line and exit code 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
+from design.cli import Parser
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m design", description=__doc__)
+    p = Parser(prog="python -m design", description=__doc__)
     p.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
-    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
     v = sub.add_parser("verify", help="print the relative-degree certificate")
     v.add_argument("--json", action="store_true", help="print one JSON object")
     d = sub.add_parser("delta0", help="delta(0) of the predefined-time nominal control")

@@ -222,11 +222,17 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
                        ["state", "meas", "ref"], ["u", "state_next", "diag"])
 
 
-def build(params: Params, kind: str = "proposed") -> Controller:
-    """The controller ``kind`` ("proposed" or "ism", the reference [18]) for these parameters."""
+def build(params: Params, kind: str = "proposed", strict: bool = False) -> Controller:
+    """The controller ``kind`` ("proposed" or "ism", the reference [18]) for these parameters.
+
+    Gains that violate eq. (13) for ``controller.rho`` give a GainConditionWarning,
+    or a ValueError when ``strict``.
+    """
     if kind not in ("proposed", "ism"):
         raise ValueError(f"kind = {kind!r}: allowed values are ['proposed', 'ism']")
     cp = params.controller
+    if kind == "proposed":
+        observer.enforce_gains(cp.k1, cp.k2, cp.rho, strict=strict)
     c = nominal.chain(3, np.diag(cp.Q_diag))
     E = nominal.delta_transition(c, cp.Ts)
     return Controller(name=kind, init=_init(params, c, kind), step=_step(params, c, E, kind), chain=c, E_delta=E)

@@ -11,7 +11,6 @@ sample period Ts.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import subprocess
 import sys
@@ -23,6 +22,7 @@ import numpy as np
 from codegen import build
 from codegen.generate import TARGETS
 from design import control_law, params
+from design.cli import Parser
 from harness.sil import CController, SymbolicController
 
 BENCH_DIR = build.BUILD / "bench"
@@ -147,7 +147,7 @@ def bench(kind: str, cc: str, runs: int, c_steps: int, py_steps: int) -> dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m harness.bench_controller", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m harness.bench_controller", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7, help="repetitions; the median is reported")
     ap.add_argument("--cc", default=None, help=f"compiler, one of {list(build.COMPILERS)} (default: first found)")
     ap.add_argument("--kind", choices=("proposed", "ism", "both"), default="both")

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from design.cli import Parser
+
 SIMULATORS = ("fast", "reference", "scipy")
 SCIPY_RTOL = 1e-6  # solve_ivp tolerances a first-time user picks (defaults are 1e-3 / 1e-6)
 SCIPY_ATOL = 1e-9
@@ -114,7 +116,7 @@ def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m harness.bench_sim", description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     ap.add_argument("--fast-repeats", type=int, default=21)
     ap.add_argument("--reference-repeats", type=int, default=3)

@@ -16,7 +16,6 @@ library path (``build/fastsim/...``) on a shared file system.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import shutil
@@ -29,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from design.cli import Parser
 from harness import fastsim as fs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -513,7 +513,7 @@ def bench(n: int, duration: float, workers: Iterable[int], seed: int = 12345) ->
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(prog="python -m harness.campaign", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100, help="runs: indices 0 .. n-1 (existing rows are skipped)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=ROOT / "report" / "campaign")
@@ -530,6 +530,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--bench", action="store_true", help="benchmark --n runs (default 1000) on 1 and 2 workers")
     args = ap.parse_args(argv)
+    if args.n < 1:
+        ap.error(f"--n {args.n}: allowed range is n >= 1")
+    if not args.duration > 0:
+        ap.error(f"--duration {args.duration}: allowed range is > 0 s")
     if args.bench:
         n = args.n if "--n" in (argv or sys.argv) else 1000
         import os

@@ -7,7 +7,6 @@ control inputs, chamber pressures) and ``metrics.md`` / ``metrics.csv``.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from collections.abc import Callable
@@ -15,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from design import params as params_mod
+from design.cli import Parser
 from design.params import Params
 from harness.simulate import (
     CONSTANT,
@@ -175,7 +175,7 @@ def gain_study(params: Params, out: Path, duration: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m harness.experiments", description=__doc__)
+    ap = Parser(prog="python -m harness.experiments", description=__doc__)
     ap.add_argument("--out", type=Path, default=Path("report"), help="output folder")
     ap.add_argument("--controller", choices=("symbolic", "c"), default="symbolic", help="controller implementation")
     ap.add_argument("--duration", type=float, default=20.0, help="length of each run [s]")
