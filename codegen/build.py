@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -144,3 +145,15 @@ def exported_symbols(path: Path) -> set[str]:
 
 def expected_symbols() -> set[str]:
     return {f"{t.prefix}_{f}" for t in TARGETS for f in ("init", "step")}
+
+
+def header_sizes(header: Path, prefix: str) -> dict[str, int]:
+    """The ``#define PREFIX_{NX,SZ_W,SZ_IW}`` values of a generated header."""
+    text = Path(header).read_text()
+    out = {}
+    for key in ("NX", "SZ_W", "SZ_IW"):
+        m = re.search(rf"^#define {prefix.upper()}_{key} (\d+)$", text, flags=re.M)
+        if m is None:
+            raise RuntimeError(f"{header}: no {prefix.upper()}_{key}; run `make codegen`")
+        out[key] = int(m.group(1))
+    return out

@@ -28,7 +28,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from codegen.build import BUILD, run
+from codegen.build import BUILD, header_sizes, run
 from codegen.generate import GENERATED, ROOT, TARGETS
 from design.cli import Parser
 
@@ -203,13 +203,7 @@ def compile_object(src: Path, prefix: str, out: Path, precision: str) -> Path:
 
 def state_size(header: Path, prefix: str, precision: str) -> int:
     """sizeof(<prefix>_state) on ARM EABI from the header's sizes: real x[NX], real w[SZ_W], long long iw[SZ_IW]."""
-    text = header.read_text()
-    sz = {}
-    for key in ("NX", "SZ_W", "SZ_IW"):
-        m = re.search(rf"^#define {prefix.upper()}_{key} (\d+)$", text, flags=re.M)
-        if m is None:
-            raise RuntimeError(f"{header}: no {prefix.upper()}_{key}")
-        sz[key] = int(m.group(1))
+    sz = header_sizes(header, prefix)
     real = 8 if precision == "double" else 4
     off = (sz["NX"] + sz["SZ_W"]) * real
     off = (off + 7) // 8 * 8  # long long is 8-byte aligned on AAPCS

@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from codegen import build
+from codegen.build import header_sizes
 from codegen.generate import TARGETS, params_digest
 from design import control_law
 from design import params as params_mod
@@ -44,18 +45,6 @@ def _vector(name: str, v: np.ndarray | list[float], n: int) -> np.ndarray:
     if a.shape != (n,):
         raise ValueError(f"{name}: expected {n} numbers, got shape {np.shape(v)}")
     return a
-
-
-def header_sizes(header: Path, prefix: str) -> dict[str, int]:
-    """The ``#define PREFIX_{NX,SZ_W,SZ_IW}`` values of a generated header."""
-    text = Path(header).read_text()
-    out = {}
-    for key in ("NX", "SZ_W", "SZ_IW"):
-        m = re.search(rf"^#define {prefix.upper()}_{key} (\d+)$", text, flags=re.M)
-        if m is None:
-            raise RuntimeError(f"{header}: no {prefix.upper()}_{key}; run `make codegen`")
-        out[key] = int(m.group(1))
-    return out
 
 
 def _struct(name: str, fields: list[tuple[str, type]]) -> type[ctypes.Structure]:
