@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from design import nominal, observer
+from design import nominal, observer, recovery
 from design.derived import actuator_terms
 from design.params import Params
 
@@ -30,11 +30,15 @@ MEAS_NAMES = ("p_N", "p_P", "v", "y", "a")
 MEAS_UNITS = ("Pa", "Pa", "m/s", "m", "m/s^2")
 REF_NAMES = ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
 REF_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
-STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F", "z_prev", "y_ref_prev")
-STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3", "m")
+STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F", "z_prev", "y_ref_prev",
+               "mode")
+STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3", "m", "1")
 # s_mem: observer prior of the acceleration a (proposed) or sigma''(0) (reference [18]);
 # v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2);
-# z_prev: the observer's estimate at the previous sample (unused by reference [18]).
+# z_prev: the observer's estimate at the previous sample (unused by reference [18]);
+# t, t_F: time since the plan started and its horizon (a recovery restarts the plan);
+# mode: 0 = predefined-time plan, 1 = recovery law (design.recovery), 2 = recovery after a fallback,
+# whose first good sample also restarts the observer (0 always for reference [18]).
 DIAG_NAMES = ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi", "u_tilde", "u_raw", "status")
 DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/V", "m/s^3", "m/s^3", "V", "1")
 
@@ -51,6 +55,9 @@ STATUS_MEAS_RANGE = 1 << 8      # |v| or |a| beyond guard.v_abs / guard.a_abs
 STATUS_REF_INVALID = 1 << 9     # a reference field is NaN/Inf or beyond guard's reference limits
 STATUS_REF_JUMP = 1 << 10       # y_ref moved more than guard.ref_jump from its prediction (law continues)
 STATUS_FALLBACK = 1 << 11       # output is the fallback 0 V; observer and delta held, time advances
+STATUS_RECOVERY = 1 << 12       # recovery law active: after saturation, end-stop contact or a fallback
+STATUS_REPLAN = 1 << 13         # recovery left: plan restarted from this sample, horizon recovery.t_replan
+STATUS_CONTACT = 1 << 14        # |y| > domain.y_max (end-stop contact): observer frozen, recovery entered
 FAULT_MASK = (STATUS_MEAS_NONFINITE | STATUS_PRESSURE_BAND | STATUS_STROKE | STATUS_MEAS_RANGE
               | STATUS_REF_INVALID)
 
@@ -145,15 +152,17 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     d0 = nominal.delta0_sx(c, tF, xs0, cp.Ts)
     # Observer prior of a(0) (proposed: e(0) = 0), or sigma''(0) for s_ism (reference [18]).
     s0 = meas[4] if kind == "proposed" else xs0[2]
-    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0])
+    # A bad first sample gives a plan from the stand-ins: start in recovery, which re-plans.
+    mode0 = ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), 0.0, 1.0) if kind == "proposed" else ca.SX(0)
+    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0], mode0)
     status = guard.bits + _bits(
         (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
         (ca.logic_not(ca.logic_and(guard.meas_ok, guard.ref_ok)), STATUS_FALLBACK))
     return ca.Function("init", [tF_in, meas_in, ref_in], [state, status], ["t_F", "meas", "ref"], ["state", "status"])
 
 
-def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Function:
-    cp, dom = params.controller, params.domain
+def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray, kind: str) -> ca.Function:
+    cp, dom, rp = params.controller, params.domain, params.recovery
     terms = actuator_terms(params)
     x_sym, su_sym = terms.model.x, terms.model.su
     Ts = cp.Ts
@@ -163,28 +172,47 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
     guard = validate(params, meas_in, ref_in)
     meas, ref = guard.meas, guard.ref
     ok = ca.logic_and(guard.meas_ok, guard.ref_ok)
-    t, delta, s_mem, v1, tF = state[0], state[1:4], state[4], state[5], state[7]
     x = meas[0:4]
     xs = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
     s = xs[2]  # s = G x_s = sigma''
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
-
-    active = t < tF - 0.5 * Ts  # held over [k Ts, (k+1) Ts]: samples k < N = t_F / Ts shape x_s(t_F)
-    u_n = nominal.nominal_control(c, xs, delta, active)
+    contact = ca.logic_and(ok, ca.fabs(meas[3]) > dom.y_max)
 
     if kind == "proposed":
         # The observer runs on the measured acceleration a (s = a - y_ref''), so a jump
         # in the reference cannot masquerade as a disturbance.
+        # After a fallback the prior is stale by the length of the gap: restart it from the
+        # measurement (e = 0, as at init) and skip one extrapolation, so the held v1 resumes
+        # without a kick that the slow nominal loop would turn into centimetres.
+        restart = state[10] > 1.5
+        s_mem = ca.if_else(restart, meas[4], state[4])
+        v1 = state[5]
         corr = observer.correct(meas[4], s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
         e, z = corr.e, corr.z
+        z_prev = ca.if_else(restart, z, state[8])
         # z_k is the disturbance averaged over the last sample; u_d acts over the next
         # one. Extrapolating z linearly removes the one-sample lag Ts*Lambda', which the
         # slow nominal loop (static gain 1 m per m/s^3) would turn into metres of error.
-        u_d = -(z + cp.z_extrapolation * (z - state[8]))
+        u_d = -(z + cp.z_extrapolation * (z - z_prev))
+        # Leave recovery only with x_s in the exit box and the observer back on its sliding
+        # set (|e| within the implicit scheme's set, Ts^2 k2): a plan restarted while z is
+        # still converging would be knocked off by the estimate's own transient.
+        rec_in = state[10] > 0.5
+        settled = ca.logic_and(ca.logic_not(restart), ca.fabs(e) <= Ts * Ts * cp.k2)
+        replan = ca.logic_and(ca.logic_and(ok, rec_in), ca.logic_and(
+            ca.logic_and(recovery.in_exit_box(rp, xs), settled), ca.logic_not(contact)))
+        recovering = ca.logic_and(rec_in, ca.logic_not(replan))
     else:
+        s_mem, v1 = state[4], state[5]
         e = s - s_mem - v1  # s_ism
         z = cp.K_ism * ca.sign(e)  # sign(0) = 0: no kick at t = 0, where s_ism(0) = 0
         u_d = -z
+        replan = recovering = ca.SX(0)
+    t = ca.if_else(replan, 0.0, state[0])
+    delta = ca.if_else(replan, ca.mtimes(ca.DM(K_replan), xs), state[1:4])
+    tF = ca.if_else(replan, rp.t_replan, state[7])
+    active = t < tF - 0.5 * Ts  # held over [k Ts, (k+1) Ts]: samples k < N = t_F / Ts shape x_s(t_F)
+    u_n = ca.if_else(recovering, recovery.recovery_control(rp, xs), nominal.nominal_control(c, xs, delta, active))
     u_tilde = u_n + u_d
 
     Psi = ca.substitute(terms.nf.Psi, x_sym, x) - ref[3]
@@ -195,26 +223,41 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, kind: str) -> ca.Func
     u = ca.fmin(ca.fmax(u_raw, -dom.u_max), dom.u_max)
     u_tilde_applied = Phi * u + Psi  # what the model says the plant receives
 
+    saturated = ca.fabs(u_raw) > dom.u_max
     if kind == "proposed":
         s_next, v1_next = observer.predict(corr, u_tilde_applied + ref[3], cp.k2, Ts, cp.observer)
+        # On an end stop the contact force is outside the model: an observer left running
+        # would wind v1 up to ~1e4 m/s^3 and take seconds to unwind once free. Hold v1 and
+        # restart the prior from the measured acceleration.
+        s_next = ca.if_else(contact, meas[4], s_next)
+        v1_next = ca.if_else(contact, v1, v1_next)
+        mode_next = ca.if_else(ca.logic_or(recovering, ca.logic_or(saturated, contact)), 1.0, 0.0)
     else:
         s_next, v1_next = s_mem, v1 + Ts * u_n
-    delta_next = ca.if_else(active, ca.mtimes(ca.DM(E), delta), delta)  # delta is unstable: freeze after t_F
+        mode_next = ca.SX(0)
+    # delta is unstable: freeze it after t_F, and while the recovery law has the loop.
+    propagate = ca.logic_and(active, ca.logic_not(recovering))
+    delta_next = ca.if_else(propagate, ca.mtimes(ca.DM(E), delta), delta)
     t_next = ca.fmin(t + Ts, T_CLAMP)
     z_next = z if kind == "proposed" else ca.SX(0)
-    good_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF, z_next, ref[0])
+    good_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF, z_next, ref[0], mode_next)
     # Fallback: 0 V centres both spools (only leakage flows), which holds the carriage
     # instead of driving it on a stale voltage; observer and delta wait for good data.
-    held = ca.vertcat(t_next, delta_next, state[4:6], 0.0, tF, state[8:10])
+    # The plan is broken by the wait, so the proposed law resumes in recovery.
+    fallback_mode = 2.0 if kind == "proposed" else 0.0
+    held = ca.vertcat(t_next, delta_next, state[4:6], 0.0, tF, state[8:10], fallback_mode)
     state_next = ca.if_else(ok, good_next, held)
     u_out = ca.if_else(ok, u, 0.0)
     status = guard.bits + _bits(
-        (ca.logic_and(ok, ca.fabs(u_raw) > dom.u_max), STATUS_SATURATED),
+        (ca.logic_and(ok, saturated), STATUS_SATURATED),
         (ca.logic_and(ok, Phi < cp.phi_floor), STATUS_PHI_FLOOR),
         (ca.logic_not(active), STATUS_NOMINAL_OFF),
         (t + Ts >= T_CLAMP, STATUS_TIME_CLAMP),
         (jump, STATUS_REF_JUMP),
         (ca.logic_not(ok), STATUS_FALLBACK),
+        (recovering, STATUS_RECOVERY),
+        (replan, STATUS_REPLAN),
+        (contact, STATUS_CONTACT),
     )
     diag = ca.if_else(ok, ca.vertcat(xs, e, z, u_n, u_d, Phi, Psi, u_tilde, u_raw), ca.SX.zeros(11))
     diag = ca.vertcat(diag, status)
@@ -235,4 +278,6 @@ def build(params: Params, kind: str = "proposed", strict: bool = False) -> Contr
         observer.enforce_gains(cp.k1, cp.k2, cp.rho, strict=strict)
     c = nominal.chain(3, np.diag(cp.Q_diag))
     E = nominal.delta_transition(c, cp.Ts)
-    return Controller(name=kind, init=_init(params, c, kind), step=_step(params, c, E, kind), chain=c, E_delta=E)
+    K_replan = nominal.plan_gain(c, params.recovery.t_replan, cp.Ts)
+    return Controller(name=kind, init=_init(params, c, kind), step=_step(params, c, E, K_replan, kind), chain=c,
+                      E_delta=E)

@@ -123,13 +123,18 @@ def sampled_generator(c: Chain, Ts: float) -> np.ndarray:
     return np.real(Hd) / Ts
 
 
-def delta0_sampled(c: Chain, t_F: float, xs0: np.ndarray, Ts: float) -> np.ndarray:
-    """delta(0) that steers the sampled (ZOH, Ts) loop to x_s = 0 at sample N = round(t_F / Ts)."""
+def plan_gain(c: Chain, t_F: float, Ts: float) -> np.ndarray:
+    """The r x r matrix K with delta(0) = K x_s(0) for the sampled loop and horizon t_F."""
     _check_tf(t_F)
-    xs0 = np.asarray(xs0, dtype=float).reshape(-1)
     N = max(1, int(np.floor(t_F / Ts + 0.5)))
     G = sla.expm(sampled_generator(c, Ts) * (N * Ts))
-    return -np.linalg.solve(G[: c.r, c.r :], G[: c.r, : c.r] @ xs0)
+    return -np.linalg.solve(G[: c.r, c.r :], G[: c.r, : c.r])
+
+
+def delta0_sampled(c: Chain, t_F: float, xs0: np.ndarray, Ts: float) -> np.ndarray:
+    """delta(0) that steers the sampled (ZOH, Ts) loop to x_s = 0 at sample N = round(t_F / Ts)."""
+    xs0 = np.asarray(xs0, dtype=float).reshape(-1)
+    return plan_gain(c, t_F, Ts) @ xs0
 
 
 def _expm_sx(H: np.ndarray, t: ca.SX) -> ca.SX:

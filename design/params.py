@@ -84,6 +84,24 @@ class Controller:
 
 
 @dataclass(frozen=True)
+class Recovery:
+    """Saturation-aware recovery law, used while the predefined-time plan cannot be followed.
+
+    Linear region: :math:`s^3 + k_a s^2 + k_a k_v s + k_a k_v k_p`; Hurwitz iff k_a > k_p.
+    """
+
+    k_p: float = _f("1/s", 0.0, lo_open=True)
+    k_v: float = _f("1/s", 0.0, lo_open=True)
+    k_a: float = _f("1/s", 0.0, lo_open=True)
+    v_lim: float = _f("m/s", 0.0, lo_open=True)
+    a_lim: float = _f("m/s^2", 0.0, lo_open=True)
+    exit_sigma: float = _f("m", 0.0, lo_open=True)
+    exit_dsigma: float = _f("m/s", 0.0, lo_open=True)
+    exit_ddsigma: float = _f("m/s^2", 0.0, lo_open=True)
+    t_replan: float = _f("s", 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
 class Guard:
     """Plausibility limits the embedded step checks before using an input."""
 
@@ -142,6 +160,7 @@ class Params:
     domain: Domain
     valve: Valve
     controller: Controller
+    recovery: Recovery
     guard: Guard
     certificate: Certificate
     fit: Fit | None
@@ -219,6 +238,15 @@ def _cross_checks(p: Params) -> None:
             f"controller.t_F = {c.t_F!r} s: allowed range is [controller.t_F_min, controller.t_F_max]"
             f" = [{c.t_F_min:g}, {c.t_F_max:g}]"
         )
+    rec = p.recovery
+    if rec.k_a <= rec.k_p:
+        raise ValueError(f"recovery.k_a = {rec.k_a!r} 1/s: must exceed recovery.k_p = {rec.k_p!r} 1/s "
+                         "(Routh: the recovery loop is unstable otherwise)")
+    if rec.v_lim >= d.v_max:
+        raise ValueError(f"recovery.v_lim = {rec.v_lim!r} m/s: allowed range is (0, domain.v_max = {d.v_max:g})")
+    if not c.t_F_min <= rec.t_replan <= c.t_F_max:
+        raise ValueError(f"recovery.t_replan = {rec.t_replan!r} s: allowed range is [controller.t_F_min, "
+                         f"controller.t_F_max] = [{c.t_F_min:g}, {c.t_F_max:g}]")
     if len(c.Q_diag) != 3:
         raise ValueError(f"controller.Q_diag = {list(c.Q_diag)!r}: expected 3 positive weights")
     if p.fit is not None:
@@ -231,7 +259,7 @@ def _cross_checks(p: Params) -> None:
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
     """Validate a parsed TOML document and build :class:`Params`."""
     sections = {"plant": Plant, "domain": Domain, "valve": Valve, "controller": Controller,
-                "guard": Guard, "certificate": Certificate}
+                "recovery": Recovery, "guard": Guard, "certificate": Certificate}
     unknown = sorted(set(data) - set(sections) - {"fit"})
     if unknown:
         raise ValueError(f"[{unknown[0]}]: unknown section; allowed are {sorted([*sections, 'fit'])}")

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Protocol
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -60,19 +60,44 @@ CONSTANT = Reference(0.0, 1.0, 0.04)
 
 @dataclass(frozen=True)
 class Force:
-    """F_ext(t) = amp sin(omega t) [N]."""
+    """F_ext(t) = amp sin(omega t) + pulse w(t) [N].
+
+    w rises from 0 to 1 over ``pulse_ramp`` s from ``pulse_start`` and falls back over
+    ``pulse_ramp`` s from ``pulse_end`` (raised-cosine edges, so F_ext' stays finite).
+    """
 
     amp: float = 500.0
     omega: float = 0.5
+    pulse: float = 0.0
+    pulse_start: float = 0.0
+    pulse_end: float = 0.0
+    pulse_ramp: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.pulse != 0.0 and not (self.pulse_ramp > 0 and self.pulse_end >= self.pulse_start + self.pulse_ramp):
+            raise ValueError(f"pulse_end = {self.pulse_end!r} s: must be >= pulse_start + pulse_ramp = "
+                             f"{self.pulse_start + self.pulse_ramp!r} s (and pulse_ramp > 0)")
+
+    def _edges(self, t: Any, cos: Callable[[Any], Any], sin: Callable[[Any], Any],
+               clip: Callable[[Any], Any]) -> tuple[Any, Any]:
+        up, down = clip((t - self.pulse_start) / self.pulse_ramp), clip((t - self.pulse_end) / self.pulse_ramp)
+        w = 0.5 * (cos(np.pi * down) - cos(np.pi * up))
+        dw = 0.5 * np.pi / self.pulse_ramp * (sin(np.pi * up) - sin(np.pi * down))
+        return w, dw
 
     def sx(self, t: ca.SX) -> ca.SX:
-        return self.amp * ca.sin(self.omega * t)
+        w, _ = self._edges(t, ca.cos, ca.sin, lambda x: ca.fmin(ca.fmax(x, 0.0), 1.0))
+        return self.amp * ca.sin(self.omega * t) + self.pulse * w
 
     def value(self, t: np.ndarray | float) -> np.ndarray:
-        return self.amp * np.sin(self.omega * np.asarray(t))
+        t = np.asarray(t, dtype=float)
+        w, _ = self._edges(t, np.cos, np.sin, lambda x: np.clip(x, 0.0, 1.0))
+        return self.amp * np.sin(self.omega * t) + self.pulse * w
 
     def rate(self, t: np.ndarray | float) -> np.ndarray:
-        return self.amp * self.omega * np.cos(self.omega * np.asarray(t))
+        t = np.asarray(t, dtype=float)
+        _, dw = self._edges(t, np.cos, np.sin, lambda x: np.clip(x, 0.0, 1.0))
+        return self.amp * self.omega * np.cos(self.omega * t) + self.pulse * dw
 
 
 PAPER_FORCE = Force(500.0, 0.5)

@@ -1,8 +1,9 @@
 """Faults in closed loop (issue 5): each scenario has a pass/fail criterion.
 
 The fault hook of ``simulate`` corrupts what the controller sees; the plant is
-the matched bench with the paper's F_ext. After the fault ends, tracking must
-be back within RECOVERY_BOUND in RECOVERY_TIME.
+the matched bench with the paper's F_ext. After the fault ends (or the output
+last saturates), tracking must be back within RECOVERY_BOUND in RECOVERY_TIME
+and stay there for HOLD seconds.
 """
 
 from __future__ import annotations
@@ -14,20 +15,22 @@ import pytest
 
 from design import control_law as cl
 from design import params
-from harness.simulate import CONSTANT, PAPER_FORCE, SINE, Reference, SymbolicController, simulate
+from harness.simulate import CONSTANT, PAPER_FORCE, SINE, Force, Reference, SymbolicController, simulate
 
 P = params.load()
 TS = P.controller.Ts
 FAULT_START, FAULT_END = 2.5, 2.7  # s: after t_F = 2 s, while F_ext is near its largest slope
-# s after the fault ends. The nominal loop (Q = I, as in the paper) has its poles near 1 rad/s,
-# so a 0.2 s fallback that lets F_ext push the carriage some 30 mm takes seconds to undo
-# (measured: back under 1 mm 5.0 s after the fault for a dropped sensor).
-RECOVERY_TIME = 5.5
+# s after the fault ends. A fallback hands the loop to the recovery law (design.recovery),
+# which re-plans once x_s is back in its exit box. Measured (matched plant, this file's
+# scenarios): back under 1 mm 0.62 s after a dropped sensor, 1.0 s after the last
+# saturation of the 60 mm step, about 1.2 s after the over-capacity force pulse.
+RECOVERY_TIME = 2.0
+HOLD = 2.0  # s: the bound must then hold this long
 RECOVERY_BOUND = 1e-3  # m: the tracking bound of issue 3
 
 
 def run(fault: Callable[[int, np.ndarray], np.ndarray], reference: Reference = SINE,
-        duration: float = FAULT_END + RECOVERY_TIME + 0.3) -> tuple:
+        duration: float = FAULT_END + RECOVERY_TIME + HOLD) -> tuple:
     r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=duration, reference=reference,
                  force=PAPER_FORCE, fault=fault)
     sigma = r.x[:, 3] - r.ref[:, 0]
@@ -101,21 +104,41 @@ def test_late_sample_stale_measurement() -> None:
     assert np.abs(sigma[after]).max() < RECOVERY_BOUND
 
 
+def _recovered_after_saturation(r: object, min_saturated: float) -> None:
+    """Saturated for at least min_saturated s, then back under the bound within RECOVERY_TIME."""
+    st = status_bits(r)
+    sat = (st & cl.STATUS_SATURATED) != 0
+    assert sat.sum() * TS >= min_saturated  # the scenario really saturates
+    assert np.all(np.abs(r.u) <= P.domain.u_max) and np.all(np.isfinite(r.x))  # type: ignore[attr-defined]
+    assert np.any(st & cl.STATUS_RECOVERY) and np.any(st & cl.STATUS_REPLAN)  # recovery entered, plan restarted
+    t_last = r.t[sat].max()  # type: ignore[attr-defined]
+    sigma = r.x[:, 3] - r.ref[:, 0]  # type: ignore[attr-defined]
+    after = r.t >= t_last + RECOVERY_TIME  # type: ignore[attr-defined]
+    assert r.t[-1] >= t_last + RECOVERY_TIME + HOLD  # type: ignore[attr-defined]
+    assert np.abs(sigma[after]).max() < RECOVERY_BOUND
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known failure, reported in the README: once a plan beyond the valve's "
-                   "authority saturates u, the linear nominal feedback on the triple integrator limit-cycles (no "
-                   "saturated linear feedback stabilises a chain of 3 integrators globally) and the carriage hits "
-                   "an end stop; sigma is not back under 1 mm within 5.5 s")
 def test_long_saturation_large_step() -> None:
-    # A 60 mm step to be reached in t_F = 0.1 s asks for far more than 10 V: the valve
-    # saturates. The observer is fed the applied virtual control, so it does not wind up.
+    # A 60 mm step to be reached in t_F = 0.1 s asks for far more than 10 V. Before the
+    # recovery law, the linear nominal feedback limit-cycled between the end stops here.
     big = Reference(amp=0.0, omega=1.0, offset=0.06)
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=0.1, duration=7.0, reference=big, force=PAPER_FORCE)
-    sat = (status_bits(r) & cl.STATUS_SATURATED) != 0
-    assert sat.sum() * TS > 0.02  # it really saturates
-    assert np.all(np.abs(r.u) <= P.domain.u_max) and np.all(np.isfinite(r.x))
-    sigma = r.x[:, 3] - r.ref[:, 0]
-    assert np.abs(sigma[r.t > r.t[sat].max() + RECOVERY_TIME]).max() < RECOVERY_BOUND
+    r = simulate(P, SymbolicController(P, "proposed"), t_F=0.1, duration=RECOVERY_TIME + HOLD + 0.5,
+                 reference=big, force=PAPER_FORCE)
+    _recovered_after_saturation(r, min_saturated=0.01)
+
+
+@pytest.mark.slow
+def test_long_saturation_force_beyond_capacity() -> None:
+    # F_ext rises by 2300 N (to about 2.8 kN, above S (p_s - p_a) = 2.7 kN) for 1.5 s: the
+    # valve cannot hold the carriage, u saturates and the carriage is pushed onto an end stop,
+    # where the observer is frozen. Tracking must come back once the force is within capacity.
+    force = Force(500.0, 0.5, pulse=2300.0, pulse_start=2.5, pulse_end=4.0, pulse_ramp=0.05)
+    r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=4.2 + RECOVERY_TIME + HOLD,
+                 reference=SINE, force=force)
+    st = status_bits(r)
+    assert np.any(st & cl.STATUS_CONTACT)  # it reached an end stop
+    _recovered_after_saturation(r, min_saturated=0.5)
 
 
 def test_constant_reference_after_fault() -> None:
