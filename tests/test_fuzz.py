@@ -27,6 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 P = params.load()
 G = P.guard
 NX = len(cl.STATE_NAMES)
+_I = {n: i for i, n in enumerate(cl.STATE_NAMES)}
+HELD = [_I["s_mem"], _I["v1"], _I["z_prev"], _I["y_ref_prev"]]
+U_PREV, MODE = _I["u_prev"], _I["mode"]
 BATCH = 1000  # records per hypothesis example
 EXAMPLES = 110  # x BATCH >= 100,000 inputs per build
 SANITIZE = ("-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
@@ -134,11 +137,18 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
         meas, ref = rec[k, 2:7], rec[k, 7:11]
         want = expected_faults(meas, ref)
         assert int(status[k]) & FAULT_BITS == want, (k, meas, ref, int(status[k]))
+        ism = int(rec[k, 0]) // 10 == 1
+        contact = want == 0 and abs(meas[3]) > P.domain.y_max
+        assert bool(int(status[k]) & cl.STATUS_CONTACT) == contact, (k, meas, int(status[k]))
+        assert x[k, MODE] in (0.0, 1.0, 2.0)
+        if ism:
+            assert x[k, MODE] == 0.0 and not int(status[k]) & (cl.STATUS_RECOVERY | cl.STATUS_REPLAN)
         if want:
             assert u[k] == 0.0
             prev = x[k - 1]
-            np.testing.assert_array_equal(x[k, [4, 5, 8, 9]], prev[[4, 5, 8, 9]])  # observer and y_ref held
-            assert x[k, 6] == 0.0
+            np.testing.assert_array_equal(x[k, HELD], prev[HELD])  # observer and y_ref held
+            assert x[k, U_PREV] == 0.0
+            assert x[k, MODE] == (0.0 if ism else 2.0)  # the proposed law resumes in recovery
         assert x[k, 0] <= cl.T_CLAMP
     # Recovery: every good sample after a bad one is served by the law again.
     good = [k for k in range(1, BATCH) if int(rec[k, 0]) % 10 == 1 and expected_faults(rec[k, 2:7], rec[k, 7:11]) == 0]

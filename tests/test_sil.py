@@ -137,6 +137,7 @@ def test_random_states_and_domain_points(pair: tuple[CController, SymbolicContro
         x = np.array([rng.uniform(-spans.get(n, 1.0), spans.get(n, 1.0)) for n in cl.STATE_NAMES])
         x[IDX["t"]] = rng.uniform(0.0, 3.0)
         x[IDX["t_F"]] = rng.uniform(CP.t_F_min, CP.t_F_max / 4)
+        x[IDX["mode"]] = float(rng.integers(0, 3))
         c.x, s.x = x, x
         for d in lockstep(c, s, ((random_meas(rng), random_ref(rng)) for _ in range(3))):
             u = d[cl.DIAG_NAMES.index("u_raw")]
@@ -146,6 +147,39 @@ def test_random_states_and_domain_points(pair: tuple[CController, SymbolicContro
             seen["nominal off"] += _bit(d, cl.STATUS_NOMINAL_OFF)
             seen["nominal on"] += not _bit(d, cl.STATUS_NOMINAL_OFF)
     assert all(v > 0 for v in seen.values()), seen
+
+
+def test_recovery_branches_in_lockstep(pair: tuple[CController, SymbolicController]) -> None:
+    # States in each mode with measurements in the exit box, on the end-stop band or far
+    # off: the C takes the same mode branches (re-plan, contact freeze, observer restart).
+    c, s = pair
+    rng = np.random.default_rng(11)
+    rp = P.recovery
+    box = np.array([rp.exit_sigma, rp.exit_dsigma, rp.exit_ddsigma])
+    seen = {"recovery": 0, "replan": 0, "contact": 0}
+    for i in range(120):
+        ref = random_ref(rng) * 0.5
+        where = i % 3
+        xs = rng.uniform(-0.9, 0.9, 3) * box * (1.0 if where == 0 else 50.0)
+        meas = random_meas(rng)
+        meas[2], meas[3], meas[4] = ref[1] + xs[1], ref[0] + xs[0], ref[2] + xs[2]
+        if where == 2:
+            meas[3] = np.sign(rng.standard_normal()) * rng.uniform(DOM.y_max, P.guard.y_abs)
+        x = np.zeros(len(cl.STATE_NAMES))
+        x[IDX["t"]], x[IDX["t_F"]] = rng.uniform(0.0, 3.0), rng.uniform(CP.t_F_min, 3.0)
+        x[IDX["v1"]] = x[IDX["z_prev"]] = rng.uniform(-3000.0, 3000.0)
+        x[IDX["s_mem"]] = meas[4]  # on the sliding set (e = 0)
+        x[IDX["y_ref_prev"]] = ref[0] - CP.Ts * ref[1]
+        x[IDX["mode"]] = float(rng.integers(0, 3))
+        c.x, s.x = x, x
+        for d in lockstep(c, s, iter([(meas, ref), (meas, ref)])):
+            seen["recovery"] += _bit(d, cl.STATUS_RECOVERY)
+            seen["replan"] += _bit(d, cl.STATUS_REPLAN)
+            seen["contact"] += _bit(d, cl.STATUS_CONTACT)
+    if c.kind == "proposed":
+        assert all(v > 0 for v in seen.values()), seen
+    else:
+        assert seen["recovery"] == seen["replan"] == 0, seen
 
 
 def test_faulty_inputs_in_lockstep(pair: tuple[CController, SymbolicController]) -> None:
