@@ -12,6 +12,11 @@ Reference controller [18] (Laghrouche, Plestan, Glumineau 2007): the same u_n an
 :math:`s_{ism} = \\sigma'' - \\sigma''(0) - \\int_0^t u_n d\\tau`.
 
 Both share one state layout and one init, so the C API is the same for both.
+
+The proposed step has a second mode (``design.recovery``): after saturation, end-stop
+contact or a fallback, a saturation-aware cascade replaces u_n until x_s is back in an
+exit box, and the predefined-time plan then restarts from there. Reference [18] runs as
+specified, without it.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/
 # Status bits of the step (the C wrapper adds input-validation bits above these).
 STATUS_SATURATED = 1 << 0   # |u_raw| > u_max: output clipped
 STATUS_PHI_FLOOR = 1 << 1   # Phi below controller.phi_floor: divided by the floor
-STATUS_NOMINAL_OFF = 1 << 2  # t > t_F: delta term switched off (information, not a fault)
+STATUS_NOMINAL_OFF = 1 << 2  # delta term not applied: t > t_F, or the recovery law has u_n (information)
 STATUS_TIME_CLAMP = 1 << 3  # time counter reached T_CLAMP and stopped
 STATUS_TF_CLAMP = 1 << 4    # init: t_F outside [t_F_min, t_F_max], clamped
 STATUS_MEAS_NONFINITE = 1 << 5  # a measurement is NaN or +/-Inf
@@ -54,10 +59,10 @@ STATUS_STROKE = 1 << 7          # |y| > guard.y_abs: beyond the end stops (a cha
 STATUS_MEAS_RANGE = 1 << 8      # |v| or |a| beyond guard.v_abs / guard.a_abs
 STATUS_REF_INVALID = 1 << 9     # a reference field is NaN/Inf or beyond guard's reference limits
 STATUS_REF_JUMP = 1 << 10       # y_ref moved more than guard.ref_jump from its prediction (law continues)
-STATUS_FALLBACK = 1 << 11       # output is the fallback 0 V; observer and delta held, time advances
-STATUS_RECOVERY = 1 << 12       # recovery law active: after saturation, end-stop contact or a fallback
+STATUS_FALLBACK = 1 << 11       # output is the fallback 0 V; observer held (proposed: delta too), time advances
+STATUS_RECOVERY = 1 << 12       # recovery law has u_n: after saturation, end-stop contact or a fallback
 STATUS_REPLAN = 1 << 13         # recovery left: plan restarted from this sample, horizon recovery.t_replan
-STATUS_CONTACT = 1 << 14        # |y| > domain.y_max (end-stop contact): observer frozen, recovery entered
+STATUS_CONTACT = 1 << 14        # |y| > recovery.y_contact (on an end stop): observer held, recovery entered
 FAULT_MASK = (STATUS_MEAS_NONFINITE | STATUS_PRESSURE_BAND | STATUS_STROKE | STATUS_MEAS_RANGE
               | STATUS_REF_INVALID)
 
@@ -152,8 +157,9 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     d0 = nominal.delta0_sx(c, tF, xs0, cp.Ts)
     # Observer prior of a(0) (proposed: e(0) = 0), or sigma''(0) for s_ism (reference [18]).
     s0 = meas[4] if kind == "proposed" else xs0[2]
-    # A bad first sample gives a plan from the stand-ins: start in recovery, which re-plans.
-    mode0 = ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), 0.0, 1.0) if kind == "proposed" else ca.SX(0)
+    # A bad first sample gives a plan and a prior from the stand-ins: start as after a
+    # fallback (mode 2), so the first good sample restarts the observer and recovery re-plans.
+    mode0 = ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), 0.0, 2.0) if kind == "proposed" else ca.SX(0)
     state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0], mode0)
     status = guard.bits + _bits(
         (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
@@ -176,7 +182,7 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     xs = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
     s = xs[2]  # s = G x_s = sigma''
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
-    contact = ca.logic_and(ok, ca.fabs(meas[3]) > dom.y_max)
+    contact = ca.logic_and(ok, ca.fabs(meas[3]) > rp.y_contact) if kind == "proposed" else ca.SX(0)
 
     if kind == "proposed":
         # The observer runs on the measured acceleration a (s = a - y_ref''), so a jump
@@ -188,15 +194,19 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
         s_mem = ca.if_else(restart, meas[4], state[4])
         v1 = state[5]
         corr = observer.correct(meas[4], s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
-        e, z = corr.e, corr.z
+        # On an end stop the contact force is outside the model: an observer left running
+        # would wind v1 up to ~1e4 m/s^3 and take seconds to unwind once free. Hold the
+        # estimate at v1 (no correction) until the carriage is off the stop.
+        e = ca.if_else(contact, 0.0, corr.e)
+        z = ca.if_else(contact, v1, corr.z)
         z_prev = ca.if_else(restart, z, state[8])
         # z_k is the disturbance averaged over the last sample; u_d acts over the next
         # one. Extrapolating z linearly removes the one-sample lag Ts*Lambda', which the
         # slow nominal loop (static gain 1 m per m/s^3) would turn into metres of error.
         u_d = -(z + cp.z_extrapolation * (z - z_prev))
-        # Leave recovery only with x_s in the exit box and the observer back on its sliding
-        # set (|e| within the implicit scheme's set, Ts^2 k2): a plan restarted while z is
-        # still converging would be knocked off by the estimate's own transient.
+        # Leave recovery only with x_s in the exit box and a settled observer, |e| <= Ts^2 k2
+        # (e is 0 on the implicit scheme's sliding set; the margin lets a noisy acceleration
+        # through): a plan restarted while z still converges is knocked off by its transient.
         rec_in = state[10] > 0.5
         settled = ca.logic_and(ca.logic_not(restart), ca.fabs(e) <= Ts * Ts * cp.k2)
         replan = ca.logic_and(ca.logic_and(ok, rec_in), ca.logic_and(
@@ -226,10 +236,8 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     saturated = ca.fabs(u_raw) > dom.u_max
     if kind == "proposed":
         s_next, v1_next = observer.predict(corr, u_tilde_applied + ref[3], cp.k2, Ts, cp.observer)
-        # On an end stop the contact force is outside the model: an observer left running
-        # would wind v1 up to ~1e4 m/s^3 and take seconds to unwind once free. Hold v1 and
-        # restart the prior from the measured acceleration.
-        s_next = ca.if_else(contact, meas[4], s_next)
+        # In contact: predict from the measured acceleration with the held estimate.
+        s_next = ca.if_else(contact, meas[4] + Ts * (u_tilde_applied + ref[3] + v1), s_next)
         v1_next = ca.if_else(contact, v1, v1_next)
         mode_next = ca.if_else(ca.logic_or(recovering, ca.logic_or(saturated, contact)), 1.0, 0.0)
     else:
@@ -245,17 +253,18 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # instead of driving it on a stale voltage; observer and delta wait for good data.
     # The plan is broken by the wait, so the proposed law resumes in recovery.
     fallback_mode = 2.0 if kind == "proposed" else 0.0
-    held = ca.vertcat(t_next, delta_next, state[4:6], 0.0, tF, state[8:10], fallback_mode)
+    delta_held = state[1:4] if kind == "proposed" else delta_next  # [18]: as specified before recovery existed
+    held = ca.vertcat(t_next, delta_held, state[4:6], 0.0, tF, state[8:10], fallback_mode)
     state_next = ca.if_else(ok, good_next, held)
     u_out = ca.if_else(ok, u, 0.0)
     status = guard.bits + _bits(
         (ca.logic_and(ok, saturated), STATUS_SATURATED),
         (ca.logic_and(ok, Phi < cp.phi_floor), STATUS_PHI_FLOOR),
-        (ca.logic_not(active), STATUS_NOMINAL_OFF),
+        (ca.logic_or(ca.logic_not(active), recovering), STATUS_NOMINAL_OFF),
         (t + Ts >= T_CLAMP, STATUS_TIME_CLAMP),
         (jump, STATUS_REF_JUMP),
         (ca.logic_not(ok), STATUS_FALLBACK),
-        (recovering, STATUS_RECOVERY),
+        (ca.logic_and(ok, recovering), STATUS_RECOVERY),
         (replan, STATUS_REPLAN),
         (contact, STATUS_CONTACT),
     )

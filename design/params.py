@@ -99,6 +99,7 @@ class Recovery:
     exit_dsigma: float = _f("m/s", 0.0, lo_open=True)
     exit_ddsigma: float = _f("m/s^2", 0.0, lo_open=True)
     t_replan: float = _f("s", 0.0, lo_open=True)
+    y_contact: float = _f("m", 0.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -244,6 +245,10 @@ def _cross_checks(p: Params) -> None:
                          "(Routh: the recovery loop is unstable otherwise)")
     if rec.v_lim >= d.v_max:
         raise ValueError(f"recovery.v_lim = {rec.v_lim!r} m/s: allowed range is (0, domain.v_max = {d.v_max:g})")
+    if not p.guard.y_ref_abs < rec.y_contact <= pl.y_stop:
+        raise ValueError(f"recovery.y_contact = {rec.y_contact!r} m: allowed range is (guard.y_ref_abs, plant.y_stop] "
+                         f"= ({p.guard.y_ref_abs:g}, {pl.y_stop:g}]: tracking a legal reference must not read as "
+                         "contact, and the stop must")
     if not c.t_F_min <= rec.t_replan <= c.t_F_max:
         raise ValueError(f"recovery.t_replan = {rec.t_replan!r} s: allowed range is [controller.t_F_min, "
                          f"controller.t_F_max] = [{c.t_F_min:g}, {c.t_F_max:g}]")

@@ -18,10 +18,11 @@ Unsaturated, the loop is :math:`s^3 + k_a s^2 + k_a k_v s + k_a k_v k_p`, Hurwit
 :math:`k_a > k_p`. The observer's estimate is still subtracted (u_d), as in the plan.
 
 Mode logic (in ``control_law``): recovery is entered when u saturates, when the
-carriage is beyond ``domain.y_max`` (end-stop contact, where the model does not hold)
-or after a fallback. It is left when x_s is inside the exit box with u unsaturated;
-the predefined-time plan then restarts from that state with horizon ``t_replan``,
-so x_s reaches 0 at a known time again.
+carriage is beyond ``y_contact`` (end-stop contact, where the model does not hold)
+or after a fallback. It is left when x_s is inside the exit box, the observer has
+settled and the carriage is off the stops; the predefined-time plan then restarts
+from that state with horizon ``t_replan``, so x_s reaches 0 at a known time again
+(a plan that saturates at once re-enters recovery).
 """
 
 from __future__ import annotations

@@ -22,8 +22,8 @@ TS = P.controller.Ts
 FAULT_START, FAULT_END = 2.5, 2.7  # s: after t_F = 2 s, while F_ext is near its largest slope
 # s after the fault ends. A fallback hands the loop to the recovery law (design.recovery),
 # which re-plans once x_s is back in its exit box. Measured (matched plant, this file's
-# scenarios): back under 1 mm 0.62 s after a dropped sensor, 1.0 s after the last
-# saturation of the 60 mm step, about 1.2 s after the over-capacity force pulse.
+# scenarios): back under 1 mm 0.62 s after a dropped sensor, 0.98 s after the last
+# saturated sample of the 60 mm step, 0.71 s after that of the over-capacity force pulse.
 RECOVERY_TIME = 2.0
 HOLD = 2.0  # s: the bound must then hold this long
 RECOVERY_BOUND = 1e-3  # m: the tracking bound of issue 3
@@ -152,3 +152,15 @@ def test_constant_reference_after_fault() -> None:
     bad = np.array([window(k) for k in range(len(r.t))])
     assert np.all(status_bits(r)[bad] & cl.STATUS_PRESSURE_BAND)
     assert np.abs(sigma[after]).max() < RECOVERY_BOUND
+
+
+def test_reference_at_the_stroke_limit_is_not_contact() -> None:
+    # A legal sine reaching 71.9 mm (guard.y_ref_abs = 72 mm): tracking errors near the edge
+    # must not read as end-stop contact (an earlier threshold at 72 mm pinned the carriage
+    # on the stop with 146 mm error at 71.5 mm amplitude).
+    r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=6.0,
+                 reference=Reference(amp=0.0719, omega=1.0, offset=0.0), force=PAPER_FORCE)
+    st = status_bits(r)
+    assert not np.any(st & (cl.STATUS_CONTACT | cl.STATUS_RECOVERY))
+    sigma = r.x[:, 3] - r.ref[:, 0]
+    assert np.abs(sigma[r.t > 2.0]).max() < RECOVERY_BOUND

@@ -136,9 +136,9 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
             continue
         meas, ref = rec[k, 2:7], rec[k, 7:11]
         want = expected_faults(meas, ref)
-        assert int(status[k]) & FAULT_BITS == want, (k, meas, ref, int(status[k]))
         ism = int(rec[k, 0]) // 10 == 1
-        contact = want == 0 and abs(meas[3]) > P.domain.y_max
+        assert int(status[k]) & FAULT_BITS == want, (k, meas, ref, int(status[k]))
+        contact = want == 0 and not ism and abs(meas[3]) > P.recovery.y_contact
         assert bool(int(status[k]) & cl.STATUS_CONTACT) == contact, (k, meas, int(status[k]))
         assert x[k, MODE] in (0.0, 1.0, 2.0)
         if ism:

@@ -74,6 +74,7 @@ def test_linear_poles_match_the_jacobian(p: Params) -> None:
 
 @pytest.mark.parametrize("key, value, needle", [
     ("k_a", 2.0, "recovery.k_a = 2.0"), ("v_lim", 1.5, "recovery.v_lim = 1.5"),
+    ("y_contact", 0.072, "recovery.y_contact = 0.072"), ("y_contact", 0.0745, "recovery.y_contact = 0.0745"),
     ("t_replan", 50.0, "recovery.t_replan = 50.0"), ("k_p", -1.0, "recovery.k_p = -1.0"),
 ])
 def test_bad_recovery_parameters(p: Params, key: str, value: float, needle: str) -> None:
@@ -177,20 +178,35 @@ def test_no_replan_while_the_observer_converges(p: Params, ctl: dict[str, cl.Con
 
 def test_end_stop_contact_freezes_the_observer(p: Params, ctl: dict[str, cl.Controller]) -> None:
     c = ctl["proposed"]
-    y = 0.5 * (p.domain.y_max + p.plant.y_stop)  # past the operating stroke, not a sensor fault
+    y = 0.5 * (p.recovery.y_contact + p.guard.y_abs)  # on the stop band, not a sensor fault
     meas = np.array([*P_NP, 0.0, y, 0.0])
     x = state(p, 0.0, v1=123.0, a=0.7)  # prior differs from a: a running observer would move v1
-    _, nxt, _, st = run_step(c, x, meas)
+    _, nxt, d, st = run_step(c, x, meas)
     assert st & cl.STATUS_CONTACT and not st & cl.STATUS_FALLBACK
-    assert nxt[IDX["v1"]] == 123.0 and nxt[IDX["s_mem"]] == 0.0 and nxt[IDX["mode"]] == 1.0
-    # In contact with recovery active and x_s inside the exit box: no re-plan there.
-    y2 = p.domain.y_max + 2e-4
-    ref_at = np.array([y2 - 4e-4, REF[1], REF[2], REF[3]])  # sigma = 0.4 mm, the reference in its limits
-    x2 = state(p, 1.0, a=REF[2])
-    x2[IDX["y_ref_prev"]] = ref_at[0] - p.controller.Ts * REF[1]
-    d2 = np.asarray(c.step(x2, np.array([*P_NP, REF[1], y2, REF[2]]), ref_at)[2]).ravel()
-    st2 = int(d2[DIAG["status"]])
-    assert st2 & cl.STATUS_CONTACT and st2 & cl.STATUS_RECOVERY and not st2 & cl.STATUS_REPLAN
+    assert d[DIAG["z"]] == 123.0 and d[DIAG["e"]] == 0.0  # the estimate is held, no correction
+    assert nxt[IDX["v1"]] == 123.0 and nxt[IDX["mode"]] == 1.0
+    # The prior is predicted from the measured acceleration with the applied virtual control.
+    u_tilde_applied = d[DIAG["Phi"]] * float(c.step(x, meas, REF)[0]) + d[DIAG["Psi"]]
+    np.testing.assert_allclose(nxt[IDX["s_mem"]], 0.0 + p.controller.Ts * (u_tilde_applied + REF[3] + 123.0),
+                               rtol=1e-12)
+    # Just inside y_contact a legal reference near the stroke limit is tracked as usual.
+    y_in = p.recovery.y_contact - 1e-5
+    _, _, _, st_in = run_step(c, x, np.array([*P_NP, 0.0, y_in, 0.0]))
+    assert not st_in & cl.STATUS_CONTACT
+
+
+def test_no_replan_in_contact(p: Params) -> None:
+    # With an exit box wide enough to reach into the contact band: contact still blocks the re-plan.
+    p2 = replace(p, recovery=replace(p.recovery, exit_sigma=5e-3))
+    c = cl.build(p2, "proposed")
+    y = p.recovery.y_contact + 2e-4
+    ref = np.array([p.guard.y_ref_abs, REF[1], REF[2], REF[3]])
+    x = state(p, 1.0, a=REF[2])
+    x[IDX["y_ref_prev"]] = ref[0] - p.controller.Ts * REF[1]
+    d = np.asarray(c.step(x, np.array([*P_NP, REF[1], y, REF[2]]), ref)[2]).ravel()
+    st = int(d[DIAG["status"]])
+    assert abs(d[DIAG["sigma"]]) < p2.recovery.exit_sigma
+    assert st & cl.STATUS_CONTACT and st & cl.STATUS_RECOVERY and not st & cl.STATUS_REPLAN
 
 
 def test_fallback_then_observer_restart(p: Params, ctl: dict[str, cl.Controller]) -> None:
@@ -216,9 +232,9 @@ def test_reference_controller_has_no_recovery(p: Params, ctl: dict[str, cl.Contr
     meas = meas_at(np.array([2e-3, 0.0, 0.0]))
     x = state(p, 0.0)
     x[IDX["s_mem"]] = 1e6  # s_ism far from 0: the switching term is at full K_ism
-    for m in (meas, np.array([*P_NP, 0.0, 0.073, 0.0])):
+    for m in (meas, np.array([*P_NP, 0.0, 0.5 * (p.recovery.y_contact + p.guard.y_abs), 0.0])):
         _, nxt, _, st = run_step(c, x, m)
-        assert nxt[IDX["mode"]] == 0.0 and not st & (cl.STATUS_RECOVERY | cl.STATUS_REPLAN)
+        assert nxt[IDX["mode"]] == 0.0 and not st & (cl.STATUS_RECOVERY | cl.STATUS_REPLAN | cl.STATUS_CONTACT)
     bad = meas.copy()
     bad[3] = np.inf
     _, nxt, _, st = run_step(c, x, bad)
@@ -237,3 +253,15 @@ def test_replan_horizon_changes_the_gain(p: Params) -> None:
     n1, n2 = run_step(c1, x, meas)[1], run_step(c2, x, meas)[1]
     assert n1[IDX["t_F"]] == r.t_replan and n2[IDX["t_F"]] == 0.5
     assert not np.allclose(n1[DELTA], n2[DELTA])
+
+
+def test_bad_first_sample_starts_as_after_a_fallback(p: Params, ctl: dict[str, cl.Controller]) -> None:
+    c = ctl["proposed"]
+    meas = meas_at(np.array([2e-3, 0.0, 8.0]))  # a = 8 m/s^2: far from the stand-in prior 0
+    bad = meas.copy()
+    bad[1] = np.nan
+    x0, st0 = c.init(p.controller.t_F, bad, REF)
+    x0 = np.asarray(x0).ravel()
+    assert int(st0) & cl.STATUS_FALLBACK and x0[IDX["mode"]] == 2.0
+    _, nxt, d, st = run_step(c, x0, meas)
+    assert d[DIAG["e"]] == 0.0 and st & cl.STATUS_RECOVERY and nxt[IDX["mode"]] == 1.0

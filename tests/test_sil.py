@@ -120,8 +120,17 @@ def test_trajectory_across_t_F_with_both_signs_and_saturation(pair: tuple[CContr
     assert c.init(t_F, *first) == s.init(t_F, *first)
     diags = np.array(lockstep(c, s, seq()))
     off = np.array([_bit(d, cl.STATUS_NOMINAL_OFF) for d in diags])
-    k_off = int(np.argmax(off))
-    assert not off[:k_off].any() and off[k_off:].all() and abs(k_off * Ts - t_F) <= 1.5 * Ts
+    rec = np.array([_bit(d, cl.STATUS_RECOVERY) for d in diags])
+    assert not any(_bit(d, cl.STATUS_REPLAN) for d in diags)  # far from the reference throughout
+    # delta is applied on samples k < t_F / Ts, unless the recovery law has the loop (proposed,
+    # entered at the first saturated sample).
+    by_time = np.arange(n) >= round(t_F / Ts)
+    np.testing.assert_array_equal(off, by_time | rec)
+    assert rec.any() == (c.kind == "proposed")
+    if rec.any():  # entered at the first saturated sample's successor, and kept (never in the exit box)
+        sat = np.array([_bit(d, cl.STATUS_SATURATED) for d in diags])
+        k_rec = int(np.argmax(rec))
+        assert k_rec == int(np.argmax(sat)) + 1 and rec[k_rec:].all()
     u = np.array([d[cl.DIAG_NAMES.index("u_raw")] for d in diags])
     assert (u > 0).any() and (u < 0).any(), "both signs of u"
     assert any(_bit(d, cl.STATUS_SATURATED) for d in diags), "saturation"
@@ -164,7 +173,7 @@ def test_recovery_branches_in_lockstep(pair: tuple[CController, SymbolicControll
         meas = random_meas(rng)
         meas[2], meas[3], meas[4] = ref[1] + xs[1], ref[0] + xs[0], ref[2] + xs[2]
         if where == 2:
-            meas[3] = np.sign(rng.standard_normal()) * rng.uniform(DOM.y_max, P.guard.y_abs)
+            meas[3] = np.sign(rng.standard_normal()) * rng.uniform(P.recovery.y_contact, P.guard.y_abs)
         x = np.zeros(len(cl.STATE_NAMES))
         x[IDX["t"]], x[IDX["t_F"]] = rng.uniform(0.0, 3.0), rng.uniform(CP.t_F_min, 3.0)
         x[IDX["v1"]] = x[IDX["z_prev"]] = rng.uniform(-3000.0, 3000.0)
