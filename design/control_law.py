@@ -44,6 +44,7 @@ STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3", "m
 # t, t_F: time since the plan started and its horizon (a recovery restarts the plan);
 # mode: 0 = predefined-time plan, 1 = recovery law (design.recovery), 2 = recovery after a fallback,
 # whose first good sample also restarts the observer (0 always for reference [18]).
+MODE_PLAN, MODE_RECOVERY, MODE_RESTART = 0.0, 1.0, 2.0  # values of the state's mode
 DIAG_NAMES = ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi", "u_tilde", "u_raw", "status")
 DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/V", "m/s^3", "m/s^3", "V", "1")
 
@@ -159,7 +160,8 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     s0 = meas[4] if kind == "proposed" else xs0[2]
     # A bad first sample gives a plan and a prior from the stand-ins: start as after a
     # fallback (mode 2), so the first good sample restarts the observer and recovery re-plans.
-    mode0 = ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), 0.0, 2.0) if kind == "proposed" else ca.SX(0)
+    mode0 = (ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), MODE_PLAN, MODE_RESTART) if kind == "proposed"
+             else ca.SX(MODE_PLAN))
     state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0], mode0)
     status = guard.bits + _bits(
         (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
@@ -184,15 +186,16 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
     contact = ca.logic_and(ok, ca.fabs(meas[3]) > rp.y_contact) if kind == "proposed" else ca.SX(0)
 
+    mode = state[10]
     if kind == "proposed":
-        # The observer runs on the measured acceleration a (s = a - y_ref''), so a jump
-        # in the reference cannot masquerade as a disturbance.
         # After a fallback the prior is stale by the length of the gap: restart it from the
         # measurement (e = 0, as at init) and skip one extrapolation, so the held v1 resumes
         # without a kick that the slow nominal loop would turn into centimetres.
-        restart = state[10] > 1.5
+        restart = mode > 0.5 * (MODE_RECOVERY + MODE_RESTART)
         s_mem = ca.if_else(restart, meas[4], state[4])
         v1 = state[5]
+        # The observer runs on the measured acceleration a (s = a - y_ref''), so a jump
+        # in the reference cannot masquerade as a disturbance.
         corr = observer.correct(meas[4], s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
         # On an end stop the contact force is outside the model: an observer left running
         # would wind v1 up to ~1e4 m/s^3 and take seconds to unwind once free. Hold the
@@ -207,7 +210,7 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
         # Leave recovery only with x_s in the exit box and a settled observer, |e| <= Ts^2 k2
         # (e is 0 on the implicit scheme's sliding set; the margin lets a noisy acceleration
         # through): a plan restarted while z still converges is knocked off by its transient.
-        rec_in = state[10] > 0.5
+        rec_in = mode > 0.5 * (MODE_PLAN + MODE_RECOVERY)
         settled = ca.logic_and(ca.logic_not(restart), ca.fabs(e) <= Ts * Ts * cp.k2)
         replan = ca.logic_and(ca.logic_and(ok, rec_in), ca.logic_and(
             ca.logic_and(recovery.in_exit_box(rp, xs), settled), ca.logic_not(contact)))
@@ -239,10 +242,10 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
         # In contact: predict from the measured acceleration with the held estimate.
         s_next = ca.if_else(contact, meas[4] + Ts * (u_tilde_applied + ref[3] + v1), s_next)
         v1_next = ca.if_else(contact, v1, v1_next)
-        mode_next = ca.if_else(ca.logic_or(recovering, ca.logic_or(saturated, contact)), 1.0, 0.0)
+        mode_next = ca.if_else(ca.logic_or(recovering, ca.logic_or(saturated, contact)), MODE_RECOVERY, MODE_PLAN)
     else:
         s_next, v1_next = s_mem, v1 + Ts * u_n
-        mode_next = ca.SX(0)
+        mode_next = ca.SX(MODE_PLAN)
     # delta is unstable: freeze it after t_F, and while the recovery law has the loop.
     propagate = ca.logic_and(active, ca.logic_not(recovering))
     delta_next = ca.if_else(propagate, ca.mtimes(ca.DM(E), delta), delta)
@@ -252,7 +255,7 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # Fallback: 0 V centres both spools (only leakage flows), which holds the carriage
     # instead of driving it on a stale voltage; observer and delta wait for good data.
     # The plan is broken by the wait, so the proposed law resumes in recovery.
-    fallback_mode = 2.0 if kind == "proposed" else 0.0
+    fallback_mode = MODE_RESTART if kind == "proposed" else MODE_PLAN
     delta_held = state[1:4] if kind == "proposed" else delta_next  # [18]: as specified before recovery existed
     held = ca.vertcat(t_next, delta_held, state[4:6], 0.0, tF, state[8:10], fallback_mode)
     state_next = ca.if_else(ok, good_next, held)
