@@ -238,7 +238,7 @@ def _render_controller(params: Params, target: Target, digest: str,
         ("T_F_MIN", cp.t_F_min, "s", "smallest t_F init accepts"),
         ("T_F_MAX", cp.t_F_max, "s", "largest t_F init accepts"),
         ("U_MAX", dom.u_max, "V", "|u| <= U_MAX"),
-        ("T_CLAMP", cl.T_CLAMP, "s", "the time counter x[T] stops here"),
+        ("K_CLAMP", cl.K_CLAMP, "samples", "the sample counter x[K] stops here (exact in float too)"),
     ]
     vw = max(len(_c_double(v)) for _, v, _, _ in consts)
     const_defines = "\n".join(f"#define {PU}_{n:<12} {_c_double(v):<{vw}} /* {u}: {c} */" for n, v, u, c in consts)

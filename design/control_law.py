@@ -35,13 +35,14 @@ MEAS_NAMES = ("p_N", "p_P", "v", "y", "a")
 MEAS_UNITS = ("Pa", "Pa", "m/s", "m", "m/s^2")
 REF_NAMES = ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
 REF_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
-STATE_NAMES = ("t", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "t_F", "z_prev", "y_ref_prev",
+STATE_NAMES = ("k", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "N_F", "z_prev", "y_ref_prev",
                "mode")
-STATE_UNITS = ("s", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "s", "m/s^3", "m", "1")
+STATE_UNITS = ("samples", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "samples", "m/s^3", "m", "1")
 # s_mem: observer prior of the acceleration a (proposed) or sigma''(0) (reference [18]);
 # v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2);
 # z_prev: the observer's estimate at the previous sample (unused by reference [18]);
-# t, t_F: time since the plan started and its horizon (a recovery restarts the plan);
+# k, N_F: samples since the plan started and its horizon N_F = round(t_F / Ts) (a recovery restarts
+# the plan); integer-valued, so exact in double and in float (below 2^24);
 # mode: 0 = predefined-time plan, 1 = recovery law (design.recovery), 2 = recovery after a fallback,
 # whose first good sample also restarts the observer (0 always for reference [18]).
 MODE_PLAN, MODE_RECOVERY, MODE_RESTART = 0.0, 1.0, 2.0  # values of the state's mode
@@ -52,7 +53,7 @@ DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/
 STATUS_SATURATED = 1 << 0   # |u_raw| > u_max: output clipped
 STATUS_PHI_FLOOR = 1 << 1   # Phi below controller.phi_floor: divided by the floor
 STATUS_NOMINAL_OFF = 1 << 2  # delta term not applied: t > t_F, or the recovery law has u_n (information)
-STATUS_TIME_CLAMP = 1 << 3  # time counter reached T_CLAMP and stopped
+STATUS_TIME_CLAMP = 1 << 3  # sample counter reached K_CLAMP and stopped
 STATUS_TF_CLAMP = 1 << 4    # init: t_F outside [t_F_min, t_F_max], clamped
 STATUS_MEAS_NONFINITE = 1 << 5  # a measurement is NaN or +/-Inf
 STATUS_PRESSURE_BAND = 1 << 6   # p_N or p_P outside [guard.p_lo, guard.p_hi] (includes <= 0)
@@ -67,7 +68,7 @@ STATUS_CONTACT = 1 << 14        # |y| > recovery.y_contact (on an end stop): obs
 FAULT_MASK = (STATUS_MEAS_NONFINITE | STATUS_PRESSURE_BAND | STATUS_STROKE | STATUS_MEAS_RANGE
               | STATUS_REF_INVALID)
 
-T_CLAMP = 1.0e6  # s: the time counter stops here, far beyond any t_F, before it loses precision
+K_CLAMP = float(2**23)  # samples: the counter stops here, far beyond any N_F, below float's 2^24 exact integers
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,23 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
                  meas=ca.if_else(ok, meas, safe_meas), ref=ca.if_else(ok, ref, safe_ref))
 
 
+def model_point(params: Params, x: ca.SX) -> ca.SX:
+    """The plant state where the step evaluates its model: x = [p_N, p_P, v, y] with the
+    pressures clamped to [domain.p_min, domain.p_max] [Pa] and y to [-domain.y_max, domain.y_max] [m].
+
+    The certificate (``design.certificate``) bounds Phi from below on that box, so the clamp
+    carries the bound to every input the guard accepts. v is left as measured: Phi does not
+    depend on it and Psi's v terms are physics, not a fit.
+    """
+    dom = params.domain
+
+    def clip(v: ca.SX, lo: float, hi: float) -> ca.SX:
+        return ca.fmin(ca.fmax(v, lo), hi)
+
+    return ca.vertcat(clip(x[0], dom.p_min, dom.p_max), clip(x[1], dom.p_min, dom.p_max), x[2],
+                      clip(x[3], -dom.y_max, dom.y_max))
+
+
 def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     cp = params.controller
     tF_in = ca.SX.sym("t_F")
@@ -162,7 +180,7 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     # fallback (mode 2), so the first good sample restarts the observer and recovery re-plans.
     mode0 = (ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), MODE_PLAN, MODE_RESTART) if kind == "proposed"
              else ca.SX(MODE_PLAN))
-    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, tF, 0.0, ref[0], mode0)
+    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, nominal.horizon_samples(tF, cp.Ts), 0.0, ref[0], mode0)
     status = guard.bits + _bits(
         (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
         (ca.logic_not(ca.logic_and(guard.meas_ok, guard.ref_ok)), STATUS_FALLBACK))
@@ -221,16 +239,20 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
         z = cp.K_ism * ca.sign(e)  # sign(0) = 0: no kick at t = 0, where s_ism(0) = 0
         u_d = -z
         replan = recovering = ca.SX(0)
-    t = ca.if_else(replan, 0.0, state[0])
+    k = ca.if_else(replan, 0.0, state[0])
     delta = ca.if_else(replan, ca.mtimes(ca.DM(K_replan), xs), state[1:4])
-    tF = ca.if_else(replan, rp.t_replan, state[7])
-    active = t < tF - 0.5 * Ts  # held over [k Ts, (k+1) Ts]: samples k < N = t_F / Ts shape x_s(t_F)
+    N_F = ca.if_else(replan, float(nominal.horizon_samples(rp.t_replan, Ts)), state[7])
+    active = k < N_F  # held over [k Ts, (k+1) Ts]: samples k < N_F shape x_s(t_F); integers, so exact
     u_n = ca.if_else(recovering, recovery.recovery_control(rp, xs), nominal.nominal_control(c, xs, delta, active))
     u_tilde = u_n + u_d
 
-    Psi = ca.substitute(terms.nf.Psi, x_sym, x) - ref[3]
+    # The polynomials were fitted and Phi certified on the operating domain only; the guard
+    # admits more (0.3-9 bar, 75 mm), where Phi can change sign. Evaluate the model on the
+    # domain, so Phi >= the certified bound holds for every sample the guard accepts.
+    x_model = model_point(params, x)
+    Psi = ca.substitute(terms.nf.Psi, x_sym, x_model) - ref[3]
     su = ca.if_else(u_tilde - Psi >= 0, 1.0, -1.0)
-    Phi = ca.substitute(ca.substitute(terms.nf.Phi, su_sym, su), x_sym, x)
+    Phi = ca.substitute(ca.substitute(terms.nf.Phi, su_sym, su), x_sym, x_model)
     Phi_div = ca.fmax(Phi, cp.phi_floor)
     u_raw = (u_tilde - Psi) / Phi_div
     u = ca.fmin(ca.fmax(u_raw, -dom.u_max), dom.u_max)
@@ -249,22 +271,22 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # delta is unstable: freeze it after t_F, and while the recovery law has the loop.
     propagate = ca.logic_and(active, ca.logic_not(recovering))
     delta_next = ca.if_else(propagate, ca.mtimes(ca.DM(E), delta), delta)
-    t_next = ca.fmin(t + Ts, T_CLAMP)
+    k_next = ca.fmin(k + 1.0, K_CLAMP)
     z_next = z if kind == "proposed" else ca.SX(0)
-    good_next = ca.vertcat(t_next, delta_next, s_next, v1_next, u, tF, z_next, ref[0], mode_next)
+    good_next = ca.vertcat(k_next, delta_next, s_next, v1_next, u, N_F, z_next, ref[0], mode_next)
     # Fallback: 0 V centres both spools (only leakage flows), which holds the carriage
     # instead of driving it on a stale voltage; observer and delta wait for good data.
     # The plan is broken by the wait, so the proposed law resumes in recovery.
     fallback_mode = MODE_RESTART if kind == "proposed" else MODE_PLAN
     delta_held = state[1:4] if kind == "proposed" else delta_next  # [18]: as specified before recovery existed
-    held = ca.vertcat(t_next, delta_held, state[4:6], 0.0, tF, state[8:10], fallback_mode)
+    held = ca.vertcat(k_next, delta_held, state[4:6], 0.0, N_F, state[8:10], fallback_mode)
     state_next = ca.if_else(ok, good_next, held)
     u_out = ca.if_else(ok, u, 0.0)
     status = guard.bits + _bits(
         (ca.logic_and(ok, saturated), STATUS_SATURATED),
         (ca.logic_and(ok, Phi < cp.phi_floor), STATUS_PHI_FLOOR),
         (ca.logic_or(ca.logic_not(active), recovering), STATUS_NOMINAL_OFF),
-        (t + Ts >= T_CLAMP, STATUS_TIME_CLAMP),
+        (k + 1.0 >= K_CLAMP, STATUS_TIME_CLAMP),
         (jump, STATUS_REF_JUMP),
         (ca.logic_not(ok), STATUS_FALLBACK),
         (ca.logic_and(ok, recovering), STATUS_RECOVERY),

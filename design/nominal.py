@@ -126,7 +126,7 @@ def sampled_generator(c: Chain, Ts: float) -> np.ndarray:
 def plan_gain(c: Chain, t_F: float, Ts: float) -> np.ndarray:
     """The r x r matrix K with delta(0) = K x_s(0) for the sampled loop and horizon t_F."""
     _check_tf(t_F)
-    N = max(1, int(np.floor(t_F / Ts + 0.5)))
+    N = horizon_samples(t_F, Ts)
     G = sla.expm(sampled_generator(c, Ts) * (N * Ts))
     return -np.linalg.solve(G[: c.r, c.r :], G[: c.r, : c.r])
 
@@ -151,6 +151,13 @@ def _expm_sx(H: np.ndarray, t: ca.SX) -> ca.SX:
     return E
 
 
+def horizon_samples(t_F: float | ca.SX, Ts: float) -> float | ca.SX:
+    """Samples of the plan N = max(1, round(t_F / Ts)): the sampled loop reaches x_s = 0 at sample N."""
+    if isinstance(t_F, ca.SX):
+        return ca.fmax(1.0, ca.floor(t_F / Ts + 0.5))
+    return float(max(1, int(np.floor(t_F / Ts + 0.5))))
+
+
 def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None) -> ca.SX:
     """delta(0) as a CasADi expression in t_F and x_s(0), for the embedded init.
 
@@ -161,7 +168,7 @@ def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None) -> ca.S
     if Ts is None:
         E = _expm_sx(van_loan(c), t_F)
     else:
-        N = ca.fmax(1.0, ca.floor(t_F / Ts + 0.5))
+        N = horizon_samples(t_F, Ts)
         E = _expm_sx(sampled_generator(c, Ts), N * Ts)
     W, Phi = E[:r, r:], E[:r, :r]
     return -ca.solve(W, ca.mtimes(Phi, xs0))

@@ -18,6 +18,11 @@ DEFAULT_PATH = Path(__file__).with_name("actuator.toml")
 
 INF = math.inf
 
+# t_F range [s] over which the embedded init's delta(0) (design.nominal.delta0_sx, fixed scaling
+# and squaring) agrees with scipy to 1e-10 relative (tests/test_nominal.py checks the whole range):
+# 3e-13 at 10 s, 2e-12 at 15 s, 2e-8 at 30 s; below 5 ms the sampled Gramian is near singular.
+T_F_VERIFIED = (0.01, 10.0)
+
 
 def _f(unit: str, lo: float = -INF, hi: float = INF, *, lo_open: bool = False) -> Any:
     """Field with unit and allowed range ``[lo, hi]`` (``(lo, hi]`` if lo_open)."""
@@ -71,8 +76,8 @@ class Controller:
 
     Ts: float = _f("s", 0.0, 0.1, lo_open=True)
     t_F: float = _f("s", 0.0, lo_open=True)
-    t_F_min: float = _f("s", 0.0, lo_open=True)
-    t_F_max: float = _f("s", 0.0, 100.0, lo_open=True)
+    t_F_min: float = _f("s", T_F_VERIFIED[0], T_F_VERIFIED[1])
+    t_F_max: float = _f("s", T_F_VERIFIED[0], T_F_VERIFIED[1])
     Q_diag: tuple[float, float, float] = _f("1", 0.0, lo_open=True)
     k1: float = _f("(m/s^3)/(m/s^2)^(1/2)", 0.0, lo_open=True)
     k2: float = _f("m/s^4", 0.0, lo_open=True)
@@ -259,6 +264,11 @@ def _cross_checks(p: Params) -> None:
             coeffs = getattr(p.fit, name)
             if len(coeffs) != 6:
                 raise ValueError(f"fit.{name} = {list(coeffs)!r}: expected 6 coefficients (degree 5)")
+        lo, hi = p.fit.psi_positive_bar
+        if not (lo * 1e5 <= d.p_min and d.p_max <= hi * 1e5):
+            raise ValueError(f"domain = [{d.p_min:g}, {d.p_max:g}] Pa: the step evaluates the flow polynomials there "
+                             f"(clamped), so it must lie inside fit.psi_positive_bar = [{lo:g}, {hi:g}] bar, "
+                             "where both psi fits are positive")
 
 
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:

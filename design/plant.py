@@ -19,6 +19,7 @@ from design.valve import bench_flow, polyval
 
 STATE_NAMES = ("p_N", "p_P", "v", "y")
 STATE_UNITS = ("Pa", "Pa", "m/s", "m")
+FADE = 0.01  # 1: matched truth plant, fraction of p_s - p_a over which a port's flow fades to 0 at its end
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,9 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
     """Right-hand side of the simulated bench, for valve ``"poly"`` or ``"iso"``.
 
     ``"poly"`` uses the controller's own polynomials (matched plant); ``"iso"``
-    the ISO 6358 bench valve (mismatched). Outflow vanishes as a chamber
-    empties, so no truth plant produces a pressure below zero.
+    the ISO 6358 bench valve (mismatched). In both, no gas leaves a chamber at or
+    below the exhaust pressure p_a and none enters at or above the supply p_s, so
+    the chamber pressures stay in [p_a, p_s] whatever the input.
 
     ``spread`` overrides truth parameters for robustness studies (numbers or
     symbols): any of ``M, b_v, V0, S, T`` in Table I units, and the factors
@@ -99,15 +101,19 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
         if valve == "iso":
             leak = bench_flow(vp, pl.T, dom.u_max, p, 0 * w)
             return phi_scale * leak + psi_scale * (bench_flow(vp, pl.T, dom.u_max, p, w) - leak)
-        # Polynomials are valid on [p_min, p_max] only; hold them outside and
-        # fade outflow to zero below exhaust pressure (a chamber cannot push
-        # gas out into the atmosphere once it is below it).
+        # Polynomials are valid on [p_min, p_max] only; hold them outside. Gas flows
+        # from high to low pressure, as through the ISO valve's orifices: the open
+        # exhaust port lets gas out only above p_a (and in below it), the supply port
+        # lets gas in only below p_s (and out above it). The fitted psi does not reach 0
+        # at the ends (valve-model.md), so each port's flow changes sign linearly over
+        # the last FADE of the pressure span around its own pressure.
         pc = ca.fmin(ca.fmax(p, dom.p_min), dom.p_max)
-        gain = ca.if_else(w >= 0, polyval(fit.psi_pos, pc), polyval(fit.psi_neg, pc))
-        q = phi_scale * polyval(fit.phi, pc) + psi_scale * gain * w
-        fade_out = ca.fmin(1.0, ca.fmax(0.0, p / vp.p_a))
-        fade_in = ca.fmin(1.0, ca.fmax(0.0, (1.05 * vp.p_s - p) / (0.05 * vp.p_s)))  # no inflow above supply
-        return ca.if_else(q < 0, q * fade_out, q * fade_in)
+        band = FADE * (vp.p_s - vp.p_a)
+        to_exhaust = ca.fmin(1.0, ca.fmax(-1.0, (p - vp.p_a) / band))
+        from_supply = ca.fmin(1.0, ca.fmax(-1.0, (vp.p_s - p) / band))
+        port = ca.if_else(w >= 0, polyval(fit.psi_pos, pc) * w * from_supply,
+                          polyval(fit.psi_neg, pc) * w * to_exhaust)
+        return phi_scale * polyval(fit.phi, pc) + psi_scale * port
 
     V_P, V_N = V0 + S * y, V0 - S * y
     krT = pl.k * pl.r * T

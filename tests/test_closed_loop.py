@@ -59,7 +59,13 @@ def test_reference_controller_runs_and_chatters_more() -> None:
 def test_pressures_stay_physical(valve: str, u: float) -> None:
     # Full voltage for 1 s drives the carriage into an end stop and one chamber to exhaust.
     r = simulate(P, ConstantVoltage(u), t_F=1.0, duration=1.0, reference=SINE, force=PAPER_FORCE, valve=valve)
-    assert r.x[:, :2].min() >= 0.0
+    # Gas flows from high to low pressure (valve-model.md, ISO 6358): no chamber can fall below
+    # exhaust or rise above supply. 1e-6 relative allows for the integrator (RTOL 1e-10).
+    p_a, p_s = P.valve.p_a, P.valve.p_s
+    assert r.x[:, :2].min() >= p_a * (1 - 1e-6), r.x[:, :2].min()
+    assert r.x[:, :2].max() <= p_s * (1 + 1e-6), r.x[:, :2].max()
+    # Held saturation actually reaches both ends (else the bound above would prove nothing).
+    assert r.x[:, :2].min() < 1.05 * p_a and r.x[:, :2].max() > 0.98 * p_s
     assert np.all(np.isfinite(r.x))
     assert np.abs(r.x[:, 3]).max() < P.plant.V0 / P.plant.S  # end stops keep both volumes positive
 

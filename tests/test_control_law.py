@@ -16,7 +16,7 @@ from design import control_law as cl
 from design import nominal
 from design import params as params_mod
 from design.params import Params
-from design.valve import polyval
+from tests.closed_forms import phi_cf, psi_cf
 
 SQ2 = math.sqrt(2.0)
 K_FB = np.array([1.0, 1 + SQ2, 1 + SQ2])  # B^T M for Q = I, closed form (spec section 5)
@@ -38,29 +38,7 @@ def ctl(p: Params) -> dict[str, cl.Controller]:
     return {kind: cl.build(p, kind) for kind in ("proposed", "ism")}
 
 
-# --- independent references: spec section 3 closed forms --------------------------------------
-
-
-def phi_cf(p: Params, x: np.ndarray, su: float) -> float:
-    """Spec section 3: Phi = S k r T / M (psi(p_P, sign u)/V_P + psi(p_N, -sign u)/V_N)."""
-    pl, fit = p.plant, p.fit
-    p_N, p_P, _, y = x
-    V_P, V_N = pl.V0 + pl.S * y, pl.V0 - pl.S * y
-    psi_P = polyval(fit.psi_pos if su > 0 else fit.psi_neg, p_P)
-    psi_N = polyval(fit.psi_neg if su > 0 else fit.psi_pos, p_N)
-    return float(pl.S * pl.k * pl.r * pl.T / pl.M * (psi_P / V_P + psi_N / V_N))
-
-
-def psi_cf(p: Params, x: np.ndarray, dddy_ref: float) -> float:
-    """Spec section 3: Psi, including -y_ref'''."""
-    pl, fit = p.plant, p.fit
-    p_N, p_P, v, y = x
-    V_P, V_N = pl.V0 + pl.S * y, pl.V0 - pl.S * y
-    return float(pl.S * pl.k * pl.r * pl.T / pl.M * (polyval(fit.phi, p_P) / V_P - polyval(fit.phi, p_N) / V_N)
-                 - pl.k * pl.S**2 * v / pl.M * (p_P / V_P + p_N / V_N)
-                 - pl.b_v / pl.M**2 * (pl.S * (p_P - p_N) - pl.b_v * v) - dddy_ref)
-
-
+# Independent references: phi_cf, psi_cf are the spec section 3 closed forms (tests/closed_forms.py).
 MEAS = np.array([2.0e5, 6.0e5, 0.1, 0.01, 0.5])  # p_N, p_P, v, y, a: asymmetric pressures, Phi(+) != Phi(-)
 REF = np.array([0.005, 0.05, 0.2, 0.3])          # y_ref and its first three derivatives
 XS = np.array([MEAS[3] - REF[0], MEAS[2] - REF[1], MEAS[4] - REF[2]])  # spec section 4: x_s
@@ -81,11 +59,13 @@ def proposed_state(p: Params, target: float, t: float = 0.5, delta: np.ndarray |
     """
     delta = np.array([0.1, 0.2, 0.3]) if delta is None else delta
     psi = psi_cf(p, MEAS[:4], REF[3])
-    active = t < p.controller.t_F - 0.5 * p.controller.Ts  # samples k < N = t_F / Ts (ZOH reading)
+    Ts = p.controller.Ts
+    k, n_f = round(t / Ts), round(p.controller.t_F / Ts)  # the state counts samples (issue 12)
+    active = k < n_f  # samples k < N = t_F / Ts (ZOH reading)
     u_n = -K_FB @ XS + (delta[2] if active else 0.0)
     v1 = u_n - psi - target  # u_tilde = u_n - z = u_n - v1
-    return make_state(t=t, delta_1=delta[0], delta_2=delta[1], delta_3=delta[2], s_mem=MEAS[4], v1=v1,
-                      t_F=p.controller.t_F, z_prev=v1, y_ref_prev=REF[0] - p.controller.Ts * REF[1])
+    return make_state(k=k, delta_1=delta[0], delta_2=delta[1], delta_3=delta[2], s_mem=MEAS[4], v1=v1,
+                      N_F=n_f, z_prev=v1, y_ref_prev=REF[0] - Ts * REF[1])
 
 
 def step(c: cl.Controller, state: np.ndarray, meas: np.ndarray = MEAS, ref: np.ndarray = REF
@@ -177,7 +157,7 @@ def test_delta_propagation_and_nominal_off(p: Params, ctl: dict[str, cl.Controll
         state = proposed_state(p, 100.0, t=t, delta=delta)
         _, nxt, d = step(ctl["proposed"], state)
         np.testing.assert_allclose(nxt[DELTA], E @ delta, rtol=1e-12)
-        np.testing.assert_allclose(nxt[IDX["t"]], t + Ts, rtol=1e-15)
+        assert nxt[IDX["k"]] == round(t / Ts) + 1  # one more sample, exactly
         assert status_of(d) & cl.STATUS_NOMINAL_OFF == 0
         np.testing.assert_allclose(d[DIAG["u_n"]], -K_FB @ XS + delta[2], rtol=1e-12)  # eq. (14), t <= t_F
     # After t_F: the delta term is off and delta is frozen (spec section 6: delta is unstable).
@@ -224,8 +204,8 @@ def test_ism_step(p: Params, ctl: dict[str, cl.Controller]) -> None:
     integral = 0.7
     for offset, u_d in ((0.0, 0.0), (0.01, -K), (-0.01, K)):
         # s_ism = sigma'' - sigma''(0) - int u_n (spec section 8); sigma''(0) chosen so that s_ism = offset.
-        state = make_state(t=0.5, delta_1=delta[0], delta_2=delta[1], delta_3=delta[2],
-                           s_mem=XS[2] - integral - offset, v1=integral, t_F=p.controller.t_F,
+        state = make_state(k=round(0.5 / Ts), delta_1=delta[0], delta_2=delta[1], delta_3=delta[2],
+                           s_mem=XS[2] - integral - offset, v1=integral, N_F=round(p.controller.t_F / Ts),
                            y_ref_prev=REF[0] - Ts * REF[1])
         u, nxt, d = step(ctl["ism"], state)
         np.testing.assert_allclose(d[DIAG["e"]], offset, atol=1e-12)
@@ -265,7 +245,7 @@ def test_init_delta0(ctl: dict[str, cl.Controller], kind: str, meas: np.ndarray,
     np.testing.assert_allclose(nominal.delta0(ctl[kind].chain, 2.0, xs0), table, atol=5e-5)
     np.testing.assert_allclose(state[DELTA], table, atol=2e-3)
     # Spec section 7: t = 0, s_hat(0) = s(0) (e(0) = 0), v1(0) = 0; reference [18] keeps sigma''(0).
-    assert state[IDX["t"]] == 0.0 and state[IDX["v1"]] == 0.0 and state[IDX["t_F"]] == 2.0
+    assert state[IDX["k"]] == 0.0 and state[IDX["v1"]] == 0.0 and state[IDX["N_F"]] == 2000.0
     assert state[IDX["s_mem"]] == (meas[4] if kind == "proposed" else xs0[2])
     assert int(status) == 0
 
@@ -281,7 +261,7 @@ def test_init_clamps_t_f(p: Params, ctl: dict[str, cl.Controller], t_F_in: float
     assert (p.controller.t_F_min, p.controller.t_F_max) == (0.05, 10.0)
     state, status = ctl["proposed"].init(t_F_in, meas, ref)
     state = np.asarray(state).ravel()
-    assert state[IDX["t_F"]] == t_F_used
+    assert state[IDX["N_F"]] == round(t_F_used / p.controller.Ts)
     assert bool(int(status) & cl.STATUS_TF_CLAMP) == clamped
     # delta(0) is that of the clamped t_F (design.nominal reference).
     np.testing.assert_allclose(state[DELTA], nominal.delta0_sampled(ctl["proposed"].chain, t_F_used,
@@ -296,7 +276,7 @@ def test_init_nonfinite_t_f(p: Params, ctl: dict[str, cl.Controller]) -> None:
         state = np.asarray(state).ravel()
         assert np.all(np.isfinite(state))
         assert int(status) & cl.STATUS_TF_CLAMP
-        assert p.controller.t_F_min <= state[IDX["t_F"]] <= p.controller.t_F_max
+        assert state[IDX["N_F"]] == round(p.controller.t_F / p.controller.Ts)  # NaN/Inf -> the nominal t_F
 
 
 def test_build_rejects_unknown_kind(p: Params) -> None:

@@ -1,6 +1,6 @@
 """Phi, Psi, Lambda derived by the Lie engine against the closed forms of spec section 3.
 
-The closed forms below are written only here, from model-and-control.md section 3, as the
+The closed forms are written in tests/closed_forms.py, from model-and-control.md section 3, as the
 independent reference. Note: the spec's Psi contains -y_ref'''; design.derived's Psi excludes it
 (the control law subtracts y_ref'''), so the reference here omits that term too.
 """
@@ -14,7 +14,7 @@ import pytest
 from design import derived
 from design import params as params_mod
 from design.params import Params
-from design.valve import polyval
+from tests.closed_forms import closed_form_lambda, closed_form_phi, closed_form_psi_terms
 
 N_POINTS = 2000
 
@@ -38,28 +38,6 @@ def random_states(p: Params, n: int, seed: int = 7) -> np.ndarray:
         rng.uniform(-1.0, 1.0, n),
         rng.uniform(-0.072, 0.072, n),
     ])
-
-
-def closed_form_phi(p: Params, X: np.ndarray, su: float) -> np.ndarray:
-    """Spec section 3: Phi = S k r T / M (psi(p_P, sign u)/V_P + psi(p_N, -sign u)/V_N)."""
-    pl, fit = p.plant, p.fit
-    p_N, p_P, y = X[0], X[1], X[3]
-    V_P, V_N = pl.V0 + pl.S * y, pl.V0 - pl.S * y
-    psi_P = polyval(fit.psi_pos if su > 0 else fit.psi_neg, p_P)
-    psi_N = polyval(fit.psi_neg if su > 0 else fit.psi_pos, p_N)
-    return pl.S * pl.k * pl.r * pl.T / pl.M * (psi_P / V_P + psi_N / V_N)
-
-
-def closed_form_psi_terms(p: Params, X: np.ndarray) -> list[np.ndarray]:
-    """Spec section 3, the three terms of Psi (without -y_ref''')."""
-    pl, fit = p.plant, p.fit
-    p_N, p_P, v, y = X
-    V_P, V_N = pl.V0 + pl.S * y, pl.V0 - pl.S * y
-    return [
-        pl.S * pl.k * pl.r * pl.T / pl.M * (polyval(fit.phi, p_P) / V_P - polyval(fit.phi, p_N) / V_N),
-        -pl.k * pl.S**2 * v / pl.M * (p_P / V_P + p_N / V_N),
-        -pl.b_v / pl.M**2 * (pl.S * (p_P - p_N) - pl.b_v * v),
-    ]
 
 
 @pytest.mark.parametrize("su", [1.0, -1.0])
@@ -109,7 +87,7 @@ def test_lambda_closed_form(p: Params, terms: derived.ActuatorTerms) -> None:
     dF = rng.uniform(-3000, 3000, N_POINTS)
     got = np.asarray(terms.Lambda.map(N_POINTS)(np.vstack([F, dF]))).ravel()
     M, b_v = p.plant.M, p.plant.b_v
-    want = b_v * F / M**2 - dF / M
+    want = closed_form_lambda(p, F, dF)
     # Spec section 3: Lambda = b_v F / M^2 - F' / M (two terms of either sign: tolerance on their size).
     scale = np.abs(b_v * F / M**2) + np.abs(dF / M)
     np.testing.assert_array_less(np.abs(got - want), 1e-12 * scale)

@@ -138,7 +138,9 @@ def test_long_saturation_force_beyond_capacity() -> None:
                  reference=SINE, force=force)
     st = status_bits(r)
     assert np.any(st & cl.STATUS_CONTACT)  # it reached an end stop
-    _recovered_after_saturation(r, min_saturated=0.5)
+    # Saturated 0.34 s on the physical truth plant (issue 12); 0.96 s on the earlier one, whose
+    # chamber emptied to 0 bar and added guard fallbacks. 0.3 s still means "really saturates".
+    _recovered_after_saturation(r, min_saturated=0.3)
 
 
 def test_constant_reference_after_fault() -> None:

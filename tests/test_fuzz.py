@@ -115,9 +115,9 @@ def batches(draw: st.DrawFn) -> np.ndarray:
     rec[wild, 2:] = rng.standard_normal((20, 9)) * 10.0 ** rng.integers(-3, 7, size=(20, 9))
     for k, field, value in corrupt:
         rec[k, 2 + field] = value
-    if clamp_at is not None:  # push the time counter to its bound: it must saturate, not overflow
+    if clamp_at is not None:  # push the sample counter to its bound: it must saturate, not overflow
         rec[clamp_at, 0] = 10 * ism + 2
-        rec[clamp_at, 1] = cl.T_CLAMP - 0.0025
+        rec[clamp_at, 1] = cl.K_CLAMP - 3.0
     return rec
 
 
@@ -149,7 +149,7 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
             np.testing.assert_array_equal(x[k, HELD], prev[HELD])  # observer and y_ref held
             assert x[k, U_PREV] == 0.0
             assert x[k, MODE] == (0.0 if ism else 2.0)  # the proposed law resumes in recovery
-        assert x[k, 0] <= cl.T_CLAMP
+        assert x[k, 0] <= cl.K_CLAMP and x[k, 0] == np.floor(x[k, 0])  # an integer count
     # Recovery: every good sample after a bad one is served by the law again.
     good = [k for k in range(1, BATCH) if int(rec[k, 0]) % 10 == 1 and expected_faults(rec[k, 2:7], rec[k, 7:11]) == 0]
     assert all(int(status[k]) & cl.STATUS_FALLBACK == 0 for k in good)
@@ -161,8 +161,8 @@ def test_time_counter_clamps(driver: Path) -> None:
     for k in range(10):
         meas, ref = good_sample(rng)
         rec[k] = [0 if k == 0 else 1, 2.0, *meas, *ref]
-    rec[1, :2] = [2, cl.T_CLAMP - 0.0025]
+    rec[1, :2] = [2, cl.K_CLAMP - 3.0]
     out = replay(driver, rec)
     t = out[:, 2]
-    assert t[-1] == cl.T_CLAMP
+    assert t[-1] == cl.K_CLAMP
     assert int(out[-1, 1]) & cl.STATUS_TIME_CLAMP

@@ -107,13 +107,14 @@ def meas_at(xs: np.ndarray, ref: np.ndarray = REF) -> np.ndarray:
     return np.array([*P_NP, ref[1] + xs[1], ref[0] + xs[0], ref[2] + xs[2]])
 
 
-def state(p: Params, mode: float, v1: float = 0.0, a: float = 0.0, t: float = 0.3,
+def state(p: Params, mode: float, v1: float = 0.0, a: float = 0.0, k: float = 300.0,
           delta: tuple[float, float, float] = (0.1, 0.2, 0.3)) -> np.ndarray:
     """Observer prior = measured a (w = 0: on the sliding set), no extrapolation (z_prev = v1)."""
     x = np.zeros(len(cl.STATE_NAMES))
-    x[IDX["t"]], x[DELTA] = t, delta
+    x[IDX["k"]], x[DELTA] = k, delta
     x[IDX["s_mem"]], x[IDX["v1"]], x[IDX["z_prev"]] = a, v1, v1
-    x[IDX["t_F"]], x[IDX["y_ref_prev"]], x[IDX["mode"]] = p.controller.t_F, REF[0] - p.controller.Ts * REF[1], mode
+    x[IDX["N_F"]] = round(p.controller.t_F / p.controller.Ts)
+    x[IDX["y_ref_prev"]], x[IDX["mode"]] = REF[0] - p.controller.Ts * REF[1], mode
     return x
 
 
@@ -151,17 +152,17 @@ def test_exit_box_replans(p: Params, ctl: dict[str, cl.Controller]) -> None:
     c, r = ctl["proposed"], p.recovery
     xs = 0.5 * np.array([r.exit_sigma, -r.exit_dsigma, r.exit_ddsigma])
     meas = meas_at(xs)
-    x = state(p, 1.0, a=meas[4], t=7.0)
+    x = state(p, 1.0, a=meas[4], k=7000.0)
     x[IDX["v1"]] = x[IDX["z_prev"]] = unsaturated_v1(c, x, meas)
     _, nxt, d, st = run_step(c, x, meas)
     assert st & cl.STATUS_REPLAN and not st & cl.STATUS_RECOVERY and not st & cl.STATUS_SATURATED
     chain = nominal.chain(3, np.diag(p.controller.Q_diag))
     delta0 = nominal.plan_gain(chain, r.t_replan, p.controller.Ts) @ xs
     # The plan starts at this sample: u_n is the nominal law with the fresh delta(0), and
-    # the state carries t = Ts, t_F = t_replan and delta after one sample.
+    # the state carries k = 1, N_F = t_replan / Ts samples and delta after one sample.
     np.testing.assert_allclose(d[DIAG["u_n"]], -(chain.B.T @ chain.M) @ xs + delta0[2], rtol=1e-9)
-    assert nxt[IDX["t"]] == pytest.approx(p.controller.Ts, abs=1e-15)
-    assert nxt[IDX["t_F"]] == r.t_replan and nxt[IDX["mode"]] == 0.0
+    assert nxt[IDX["k"]] == 1.0
+    assert nxt[IDX["N_F"]] == round(r.t_replan / p.controller.Ts) and nxt[IDX["mode"]] == 0.0
     np.testing.assert_allclose(nxt[DELTA], sla.expm(-chain.Ac.T * p.controller.Ts) @ delta0, rtol=1e-9)
 
 
@@ -251,7 +252,8 @@ def test_replan_horizon_changes_the_gain(p: Params) -> None:
     x = state(p, 1.0, a=meas[4])
     x[IDX["v1"]] = x[IDX["z_prev"]] = unsaturated_v1(c1, x, meas)
     n1, n2 = run_step(c1, x, meas)[1], run_step(c2, x, meas)[1]
-    assert n1[IDX["t_F"]] == r.t_replan and n2[IDX["t_F"]] == 0.5
+    Ts = p.controller.Ts
+    assert n1[IDX["N_F"]] == round(r.t_replan / Ts) and n2[IDX["N_F"]] == round(0.5 / Ts)
     assert not np.allclose(n1[DELTA], n2[DELTA])
 
 

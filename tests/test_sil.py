@@ -16,6 +16,7 @@ from codegen.__main__ import stale_diff
 from codegen.generate import GENERATED, TARGETS, render
 from design import control_law as cl
 from design import params
+from harness import simulate as sim
 from harness.sil import CController, SymbolicController
 
 # The C kernel and the CasADi SX virtual machine execute the same IEEE-754 operations in
@@ -98,7 +99,9 @@ def test_init_matches_and_clamps_t_F(pair: tuple[CController, SymbolicController
         out_of_range = not CP.t_F_min <= t_F <= CP.t_F_max
         assert bool(st_c & cl.STATUS_TF_CLAMP) == out_of_range
         clamped += out_of_range
-        assert CP.t_F_min <= c.x[IDX["t_F"]] <= CP.t_F_max
+        # N_F is the plan's horizon in samples, round(t_F / Ts) of the clamped t_F: an integer.
+        n_f = c.x[IDX["N_F"]]
+        assert round(CP.t_F_min / CP.Ts) <= n_f <= round(CP.t_F_max / CP.Ts) and n_f == np.floor(n_f)
     assert clamped >= 3
 
 
@@ -139,13 +142,13 @@ def test_trajectory_across_t_F_with_both_signs_and_saturation(pair: tuple[CContr
 def test_random_states_and_domain_points(pair: tuple[CController, SymbolicController]) -> None:
     c, s = pair
     rng = np.random.default_rng(2)
-    spans = {"t": 3.0, "delta_1": 2.0, "delta_2": 2.0, "delta_3": 2.0, "s_mem": 50.0, "v1": 2000.0,
+    spans = {"k": 3000.0, "delta_1": 2.0, "delta_2": 2.0, "delta_3": 2.0, "s_mem": 50.0, "v1": 2000.0,
              "u_prev": DOM.u_max, "z_prev": 2000.0}  # other (new) states: +-1
     seen = {"u>0": 0, "u<0": 0, "saturated": 0, "nominal on": 0, "nominal off": 0}
     for _ in range(150):
         x = np.array([rng.uniform(-spans.get(n, 1.0), spans.get(n, 1.0)) for n in cl.STATE_NAMES])
-        x[IDX["t"]] = rng.uniform(0.0, 3.0)
-        x[IDX["t_F"]] = rng.uniform(CP.t_F_min, CP.t_F_max / 4)
+        x[IDX["k"]] = float(rng.integers(0, 3000))
+        x[IDX["N_F"]] = float(rng.integers(round(CP.t_F_min / CP.Ts), round(CP.t_F_max / CP.Ts / 4)))
         x[IDX["mode"]] = float(rng.integers(0, 3))
         c.x, s.x = x, x
         for d in lockstep(c, s, ((random_meas(rng), random_ref(rng)) for _ in range(3))):
@@ -175,7 +178,7 @@ def test_recovery_branches_in_lockstep(pair: tuple[CController, SymbolicControll
         if where == 2:
             meas[3] = np.sign(rng.standard_normal()) * rng.uniform(P.recovery.y_contact, P.guard.y_abs)
         x = np.zeros(len(cl.STATE_NAMES))
-        x[IDX["t"]], x[IDX["t_F"]] = rng.uniform(0.0, 3.0), rng.uniform(CP.t_F_min, 3.0)
+        x[IDX["k"]], x[IDX["N_F"]] = float(rng.integers(0, 3000)), float(rng.integers(round(CP.t_F_min / CP.Ts), 3000))
         x[IDX["v1"]] = x[IDX["z_prev"]] = rng.uniform(-3000.0, 3000.0)
         x[IDX["s_mem"]] = meas[4]  # on the sliding set (e = 0)
         x[IDX["y_ref_prev"]] = ref[0] - CP.Ts * ref[1]
@@ -217,11 +220,11 @@ def test_time_counter_clamp(pair: tuple[CController, SymbolicController]) -> Non
     c, s = pair
     rng = np.random.default_rng(3)
     x = np.zeros(len(cl.STATE_NAMES))
-    x[IDX["t"]], x[IDX["t_F"]] = cl.T_CLAMP - 1.5 * CP.Ts, CP.t_F
+    x[IDX["k"]], x[IDX["N_F"]] = cl.K_CLAMP - 2.0, round(CP.t_F / CP.Ts)
     c.x, s.x = x, x
     diags = lockstep(c, s, ((random_meas(rng), random_ref(rng)) for _ in range(4)))
     assert [_bit(d, cl.STATUS_TIME_CLAMP) for d in diags] == [False, True, True, True]
-    assert c.x[IDX["t"]] == cl.T_CLAMP
+    assert c.x[IDX["k"]] == cl.K_CLAMP
 
 
 def test_ctypes_mirrors_match_the_c_layout(cc: str, tmp_path: Path) -> None:
@@ -273,7 +276,6 @@ def test_interface_rejects_bad_shapes(cc: str) -> None:
 
 
 def test_closed_loop_c_matches_symbolic() -> None:
-    sim = pytest.importorskip("harness.simulate")
     # Identical controller outputs give CVODES identical inputs; allow 10x the integrator
     # tolerances (relative RTOL, absolute ATOL per SI state) for any reordering inside it.
     rtol, atol = 10 * sim.RTOL, 10 * sim.ATOL

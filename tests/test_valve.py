@@ -153,6 +153,50 @@ def test_fit_matches_independent_least_squares(p: Params) -> None:
     np.testing.assert_allclose(p.fit.phi, c, rtol=1e-6, atol=0)
 
 
+def iso_psi(p: Params, name: str, pb: np.ndarray) -> np.ndarray:
+    """psi(p, +) or psi(p, -) [kg/(s V)] at pb [bar], valve-model.md 'The controller's model' (hand-written).
+
+    psi(p, +) = (q(p, 10) - q(p, 0)) / 10 and psi(p, -) = (q(p, 0) - q(p, -10)) / 10, with q the
+    hand-written ISO 6358 chamber inflow :func:`iso_chamber` (not design.valve).
+    """
+    if name == "psi_pos":
+        return np.array([(iso_chamber(p, x * 1e5, 10.0) - iso_chamber(p, x * 1e5, 0.0)) / 10.0 for x in pb])
+    return np.array([(iso_chamber(p, x * 1e5, 0.0) - iso_chamber(p, x * 1e5, -10.0)) / 10.0 for x in pb])
+
+
+@pytest.mark.parametrize("name", ["psi_pos", "psi_neg"])
+def test_psi_fit_matches_independent_least_squares(p: Params, name: str) -> None:
+    # valve-model.md: psi(p, +-) fitted by least squares as a degree-5 polynomial in p [bar] over [1, 7] bar.
+    # Independent fit: numpy.polynomial.polyfit on the hand-written ISO 6358 characteristic (iso_psi above),
+    # 601 evenly spaced pressures over [1, 7] bar.
+    pb = np.linspace(1.0, 7.0, 601)
+    truth = iso_psi(p, name, pb)
+    c = np.polynomial.polynomial.polyfit(pb, truth, 5)
+    stored = np.asarray(getattr(p.fit, name))  # design/actuator.toml [fit]
+    assert stored.shape == (6,)
+    # The same least-squares problem solved by another route: coefficients agree to conditioning (rtol 1e-6,
+    # as for phi above); a stale or mis-ordered stored fit differs by O(1).
+    np.testing.assert_allclose(stored, c, rtol=1e-6, atol=0, err_msg=name)
+    # ... and so do the polynomials, to 1e-9 of the characteristic's scale over [1, 7] bar.
+    scale = float(np.max(np.abs(truth)))
+    np.testing.assert_allclose(np.polynomial.polynomial.polyval(pb, stored), np.polynomial.polynomial.polyval(pb, c),
+                               rtol=0, atol=1e-9 * scale, err_msg=name)
+    # The fit is close to the characteristic it came from: valve-model.md, up to about 12 % of its scale.
+    assert float(np.max(np.abs(np.polynomial.polynomial.polyval(pb, stored) - truth))) < 0.15 * scale, name
+
+
+def test_psi_fits_positive_on_whole_pressure_range(p: Params) -> None:
+    # valve-model.md: a fitted psi must stay positive where the controller is used, the chamber pressure
+    # range [1, 7] bar (model-and-control.md section 2, operating domain). Phi > 0 (section 3) rests on it.
+    pb = np.linspace(1.0, 7.0, 6001)
+    for name in ("psi_pos", "psi_neg"):
+        values = np.polynomial.polynomial.polyval(pb, np.asarray(getattr(p.fit, name)))
+        assert np.all(values > 0), (name, float(pb[int(np.argmin(values))]), float(np.min(values)))
+    # The stored positivity interval claims the same (design/actuator.toml fit.psi_positive_bar).
+    lo, hi = p.fit.psi_positive_bar
+    assert lo <= 1.0 and hi >= 7.0
+
+
 def _recompute_residual(coeffs: tuple[float, ...], truth: np.ndarray, pb: np.ndarray) -> dict[str, float]:
     res = np.polynomial.polynomial.polyval(pb, np.asarray(coeffs)) - truth
     rms = math.sqrt(float(np.mean(res**2)))
@@ -215,7 +259,8 @@ def test_write_fit_keeps_text_outside_markers(tmp_path: Path, p: Params) -> None
     path = tmp_path / "actuator.toml"
     shutil.copy(params_mod.DEFAULT_PATH, path)
     before = path.read_text()
-    new_fit = replace(p.fit, phi=tuple(2.0 * c for c in p.fit.phi), psi_positive_bar=(1.5, 6.5))
+    # The new interval must still contain the domain [1, 7] bar (params.load checks it).
+    new_fit = replace(p.fit, phi=tuple(2.0 * c for c in p.fit.phi), psi_positive_bar=(0.5, 7.5))
     valve.write_fit(path, new_fit)
     after = path.read_text()
     head, tail = before.split(valve.FIT_BEGIN)[0], before.split(valve.FIT_END)[1]

@@ -26,7 +26,7 @@ int main(void) {
             pt3sm_ref r = {in[7], in[8], in[9], in[10]};
             if (cmd == 0) { st = pt3sm_init(&sp, in[1], &m, &r); op.u = 0.0; }
             else if (cmd == 1) { st = pt3sm_step(&sp, &m, &r, &op); }
-            else { sp.x[PT3SM_X_T] = in[1]; op.u = 0.0; }
+            else { sp.x[PT3SM_X_K] = in[1]; op.u = 0.0; }
             out[0] = op.u;
             for (i = 0; i < PT3SM_NX; i++) out[2 + i] = sp.x[i];
         } else {
@@ -34,7 +34,7 @@ int main(void) {
             ism3_ref r = {in[7], in[8], in[9], in[10]};
             if (cmd == 0) { st = ism3_init(&si, in[1], &m, &r); oi.u = 0.0; }
             else if (cmd == 1) { st = ism3_step(&si, &m, &r, &oi); }
-            else { si.x[ISM3_X_T] = in[1]; oi.u = 0.0; }
+            else { si.x[ISM3_X_K] = in[1]; oi.u = 0.0; }
             out[0] = oi.u;
             for (i = 0; i < ISM3_NX; i++) out[2 + i] = si.x[i];
         }

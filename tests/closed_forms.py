@@ -1,0 +1,159 @@
+"""Closed forms of the spec, the independent reference shared by the tests.
+
+Source: ``../shared/spec/model-and-control.md``, section 3, eq. (3)::
+
+    Phi    = S k r T / M * ( psi(p_P, sign u) / V_P + psi(p_N, -sign u) / V_N )
+    Psi    = S k r T / M * ( phi(p_P) / V_P - phi(p_N) / V_N )
+             - k S^2 v / M * ( p_P / V_P + p_N / V_N )
+             - b_v / M^2 * ( S (p_P - p_N) - b_v v )
+             - y_ref'''
+    Lambda = b_v F_ext / M^2 - F_ext' / M
+
+with V_P = V0 + S y and V_N = V0 - S y (spec section 2, eq. (1)). psi(p, +) is the supply-port fit
+(``fit.psi_pos``), psi(p, -) the exhaust-port fit (``fit.psi_neg``); all fits are ascending
+polynomials in the pressure in bar (design/actuator.toml ``[fit]``).
+
+Written from the spec only, independently of ``design/``: numpy, and the plant constants and fitted
+coefficients read from :class:`design.params.Params` (no ``design.derived``, no ``design.valve``).
+The state is ordered as in the spec, x = [p_N, p_P, v, y].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.polynomial import polynomial as npoly
+
+from design.params import Params
+
+BAR = 1e5  # Pa per bar: the fits' argument is the pressure in bar (design/actuator.toml [fit])
+
+
+def fit_poly(coeffs: tuple[float, ...] | np.ndarray, p_pa: np.ndarray | float) -> np.ndarray:
+    """Evaluate an ascending polynomial fit at a pressure given in Pa.
+
+    Parameters
+    ----------
+    coeffs : sequence of float
+        Ascending coefficients, argument in bar (design/actuator.toml ``[fit]``).
+    p_pa : array_like
+        Pressure [Pa].
+
+    Returns
+    -------
+    numpy.ndarray
+        The polynomial at ``p_pa / 1e5``.
+    """
+    return npoly.polyval(np.asarray(p_pa, dtype=float) / BAR, np.asarray(coeffs, dtype=float))
+
+
+def _volumes(p: Params, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chamber volumes V_P = V0 + S y, V_N = V0 - S y (spec section 2, eq. (1))."""
+    pl = p.plant
+    return pl.V0 + pl.S * y, pl.V0 - pl.S * y
+
+
+def closed_form_phi(p: Params, X: np.ndarray, su: float) -> np.ndarray:
+    """Phi of spec section 3, eq. (3), on a batch of states.
+
+    Phi = S k r T / M (psi(p_P, sign u) / V_P + psi(p_N, -sign u) / V_N)
+    (../shared/spec/model-and-control.md, section 3).
+
+    Parameters
+    ----------
+    p : Params
+        Plant constants (``p.plant``) and flow fits (``p.fit``).
+    X : numpy.ndarray
+        States, shape (4, n) (or (4,)): rows p_N [Pa], p_P [Pa], v [m/s], y [m].
+    su : float
+        sign u; ``su > 0`` selects psi_pos for the P chamber and psi_neg for the N chamber,
+        otherwise the reverse.
+
+    Returns
+    -------
+    numpy.ndarray
+        Phi, shape (n,) (or scalar array).
+    """
+    pl, fit = p.plant, p.fit
+    p_N, p_P, y = X[0], X[1], X[3]
+    V_P, V_N = _volumes(p, y)
+    psi_P = fit_poly(fit.psi_pos if su > 0 else fit.psi_neg, p_P)
+    psi_N = fit_poly(fit.psi_neg if su > 0 else fit.psi_pos, p_N)
+    return pl.S * pl.k * pl.r * pl.T / pl.M * (psi_P / V_P + psi_N / V_N)
+
+
+def closed_form_psi_terms(p: Params, X: np.ndarray) -> list[np.ndarray]:
+    """The three state terms of Psi, spec section 3, eq. (3), without -y_ref'''.
+
+    Parameters
+    ----------
+    p : Params
+        Plant constants and flow fits.
+    X : numpy.ndarray
+        States, shape (4, n) (or (4,)): rows p_N, p_P, v, y.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        [S k r T / M (phi(p_P)/V_P - phi(p_N)/V_N),
+        -k S^2 v / M (p_P/V_P + p_N/V_N),
+        -b_v / M^2 (S (p_P - p_N) - b_v v)]
+        (../shared/spec/model-and-control.md, section 3).
+    """
+    pl, fit = p.plant, p.fit
+    p_N, p_P, v, y = X[0], X[1], X[2], X[3]
+    V_P, V_N = _volumes(p, y)
+    return [
+        pl.S * pl.k * pl.r * pl.T / pl.M * (fit_poly(fit.phi, p_P) / V_P - fit_poly(fit.phi, p_N) / V_N),
+        -pl.k * pl.S**2 * v / pl.M * (p_P / V_P + p_N / V_N),
+        -pl.b_v / pl.M**2 * (pl.S * (p_P - p_N) - pl.b_v * v),
+    ]
+
+
+def closed_form_psi(p: Params, X: np.ndarray, dddy_ref: float | np.ndarray = 0.0) -> np.ndarray:
+    """Psi of spec section 3, eq. (3): the sum of :func:`closed_form_psi_terms` minus y_ref'''.
+
+    With the default ``dddy_ref = 0`` this is L_f^3 h, the Psi of ``design.derived`` (which leaves
+    -y_ref''' to the control law).
+
+    Parameters
+    ----------
+    p, X : Params, numpy.ndarray
+        As for :func:`closed_form_psi_terms`.
+    dddy_ref : float or numpy.ndarray, optional
+        Third derivative of the reference, y_ref''' [m/s^3].
+
+    Returns
+    -------
+    numpy.ndarray
+        Psi (../shared/spec/model-and-control.md, section 3).
+    """
+    return sum(closed_form_psi_terms(p, X)) - dddy_ref
+
+
+def closed_form_lambda(p: Params, F: np.ndarray | float, dF: np.ndarray | float) -> np.ndarray:
+    """Lambda of spec section 3, eq. (3): Lambda = b_v F_ext / M^2 - F_ext' / M.
+
+    Parameters
+    ----------
+    p : Params
+        Plant constants (``b_v``, ``M``).
+    F, dF : array_like
+        External force F_ext [N] and its derivative F_ext' [N/s].
+
+    Returns
+    -------
+    numpy.ndarray
+        Lambda [m/s^3] (../shared/spec/model-and-control.md, section 3).
+    """
+    M, b_v = p.plant.M, p.plant.b_v
+    return b_v * np.asarray(F, dtype=float) / M**2 - np.asarray(dF, dtype=float) / M
+
+
+def phi_cf(p: Params, x: np.ndarray, su: float) -> float:
+    """Phi of spec section 3, eq. (3), at one state x = [p_N, p_P, v, y] (see :func:`closed_form_phi`)."""
+    return float(closed_form_phi(p, np.asarray(x, dtype=float), su))
+
+
+def psi_cf(p: Params, x: np.ndarray, dddy_ref: float) -> float:
+    """Psi of spec section 3, eq. (3), including -y_ref''', at one state (see :func:`closed_form_psi`)."""
+    return float(closed_form_psi(p, np.asarray(x, dtype=float), dddy_ref))

@@ -1,0 +1,120 @@
+"""The step evaluates its model only where it was fitted and certified (issue 12, items 1 and 5)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from design import control_law as cl
+from design import nominal, params
+from harness.sil import CController
+from tests.closed_forms import closed_form_phi
+
+P = params.load()
+CP, DOM, G = P.controller, P.domain, P.guard
+IDX = {n: i for i, n in enumerate(cl.STATE_NAMES)}
+DIAG = {n: i for i, n in enumerate(cl.DIAG_NAMES)}
+N_POINTS = 100_000  # issue 12: >= 1e5 points of the whole guard box
+V1_SIGN = 1e9  # m/s^3: |v1| far above |u_n - Psi| (up to ~2e6 at 5 m/s near a stop), so -v1 fixes sign(u_tilde - Psi)
+
+
+def guard_box(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(5, n) measurements uniform over everything the guard accepts (design/actuator.toml [guard])."""
+    return np.vstack([rng.uniform(G.p_lo, G.p_hi, n), rng.uniform(G.p_lo, G.p_hi, n), rng.uniform(-G.v_abs, G.v_abs, n),
+                      rng.uniform(-G.y_abs, G.y_abs, n), rng.uniform(-G.a_abs, G.a_abs, n)])
+
+
+def states(n: int, v1: float) -> np.ndarray:
+    x = np.zeros((len(cl.STATE_NAMES), n))
+    x[IDX["v1"]] = x[IDX["z_prev"]] = v1
+    x[IDX["N_F"]] = round(CP.t_F / CP.Ts)
+    return x
+
+
+def clamped(meas: np.ndarray) -> np.ndarray:
+    """The certified point of each sample, computed here independently of design.control_law."""
+    X = meas[:4].copy()
+    X[0:2] = np.clip(X[0:2], DOM.p_min, DOM.p_max)
+    X[3] = np.clip(X[3], -DOM.y_max, DOM.y_max)
+    return X
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_phi_above_floor_over_the_whole_guard_box_casadi(sign: float) -> None:
+    rng = np.random.default_rng(11 if sign > 0 else 12)
+    meas = guard_box(rng, N_POINTS)
+    ref = np.zeros((len(cl.REF_NAMES), N_POINTS))
+    ctl = cl.build(P, "proposed")
+    _, _, diag = ctl.step.map(N_POINTS)(states(N_POINTS, -sign * V1_SIGN), meas, ref)
+    diag = np.asarray(diag)
+    status = diag[DIAG["status"]].astype(np.int64)
+    assert not np.any(status & cl.FAULT_MASK)  # every point is one the guard accepts
+    phi = diag[DIAG["Phi"]]
+    su = np.where(diag[DIAG["u_tilde"]] - diag[DIAG["Psi"]] >= 0, 1.0, -1.0)
+    assert np.all(su == sign)  # the state made the intended sign
+    # Phi never falls below the floor the law divides by (the certificate proves >= phi_min there).
+    assert phi.min() >= CP.phi_floor, phi.min()
+    assert not np.any(status & cl.STATUS_PHI_FLOOR)
+    # ... because it is the spec's closed form (section 3) at the clamped, certified point.
+    np.testing.assert_allclose(phi, closed_form_phi(P, clamped(meas), sign), rtol=1e-12)
+    # Without the clamp the same box reaches Phi < 0 (review: -7.2e4): the test has teeth.
+    assert closed_form_phi(P, meas[:4], sign).min() < 0.0
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_phi_above_floor_over_the_whole_guard_box_c(sign: float) -> None:
+    rng = np.random.default_rng(21 if sign > 0 else 22)
+    meas = guard_box(rng, N_POINTS)
+    ref = np.zeros(len(cl.REF_NAMES))
+    c = CController("proposed")
+    x0 = states(1, -sign * V1_SIGN)[:, 0]
+    phi = np.empty(N_POINTS)
+    bits = 0
+    for k in range(N_POINTS):
+        c.x = x0
+        _, d = c.step(meas[:, k], ref)
+        phi[k] = d[DIAG["Phi"]]
+        bits |= int(d[DIAG["status"]])
+    assert not bits & (cl.FAULT_MASK | cl.STATUS_PHI_FLOOR)
+    assert phi.min() >= CP.phi_floor, phi.min()
+    np.testing.assert_allclose(phi, closed_form_phi(P, clamped(meas), sign), rtol=1e-12)  # spec section 3
+
+
+def test_loader_requires_the_domain_inside_the_positive_psi_range() -> None:
+    bad = replace(P, fit=replace(P.fit, psi_positive_bar=(1.5, 7.0)))
+    with pytest.raises(ValueError, match=r"psi_positive_bar = \[1.5, 7\] bar"):
+        params._cross_checks(bad)
+
+
+def test_embedded_delta0_verified_over_the_whole_t_f_range() -> None:
+    # Issue 12: <= 1e-10 relative against scipy (design.nominal.delta0_sampled, expm/solve) wherever t_F may be set.
+    lo, hi = params.T_F_VERIFIED
+    c = nominal.chain(3, np.diag(CP.Q_diag))
+    tf, x = ca.SX.sym("t_F"), ca.SX.sym("x", 3)
+    f = ca.Function("d0", [tf, x], [nominal.delta0_sx(c, tf, x, CP.Ts)])
+    worst = 0.0
+    for t_F in np.concatenate([np.linspace(lo, hi, 300), [lo, hi]]):
+        for x0 in np.eye(3):
+            want = nominal.delta0_sampled(c, t_F, x0, CP.Ts)
+            got = np.asarray(f(t_F, x0)).ravel()
+            worst = max(worst, float(np.max(np.abs(got - want)) / np.max(np.abs(want))))
+    assert worst <= 1e-10, worst
+
+
+@pytest.mark.parametrize("field,value", [("t_F_max", 30.0), ("t_F_min", 0.001)])
+def test_t_f_limits_cannot_leave_the_verified_range(field: str, value: float) -> None:
+    doc = params.tomllib.loads(params.DEFAULT_PATH.read_text())
+    doc["controller"][field] = value
+    with pytest.raises(ValueError, match=rf"controller.{field} = {value!r}"):
+        params.from_dict(doc)
+
+
+def test_sample_counter_is_exact_in_float() -> None:
+    # The counter stops below 2^24, float's last exact integer step, so k + 1 is exact in both builds.
+    assert cl.K_CLAMP < 2.0**24
+    k = np.float32(cl.K_CLAMP - 1.0)
+    assert k + np.float32(1.0) == np.float32(cl.K_CLAMP)
+    assert round(CP.t_F_max / CP.Ts) < cl.K_CLAMP
