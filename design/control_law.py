@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from design import nominal, observer, recovery
+from design import estimator, nominal, observer, recovery
 from design.derived import actuator_terms
 from design.params import Params
 
@@ -36,15 +36,18 @@ MEAS_UNITS = ("Pa", "Pa", "m/s", "m", "m/s^2")
 REF_NAMES = ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
 REF_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
 STATE_NAMES = ("k", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "N_F", "z_prev", "y_ref_prev",
-               "mode")
-STATE_UNITS = ("samples", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "samples", "m/s^3", "m", "1")
+               "mode", "y_hat", "v_hat", "a_hat", "w_hat", "dw_hat")
+STATE_UNITS = ("samples", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "samples", "m/s^3", "m", "1",
+               "m", "m/s", "m/s^2", "m/s^3", "m/s^4")
 # s_mem: observer prior of the acceleration a (proposed) or sigma''(0) (reference [18]);
 # v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2);
 # z_prev: the observer's estimate at the previous sample (unused by reference [18]);
 # k, N_F: samples since the plan started and its horizon N_F = round(t_F / Ts) (a recovery restarts
 # the plan); integer-valued, so exact in double and in float (below 2^24);
 # mode: 0 = predefined-time plan, 1 = recovery law (design.recovery), 2 = recovery after a fallback,
-# whose first good sample also restarts the observer (0 always for reference [18]).
+# whose first good sample also restarts the observer (0 always for reference [18]);
+# y_hat .. dw_hat: the estimator's prior for the next sample (design.estimator; w_hat, dw_hat only for the ESO,
+# the block is unused when v and a are measured).
 MODE_PLAN, MODE_RECOVERY, MODE_RESTART = 0.0, 1.0, 2.0  # values of the state's mode
 DIAG_NAMES = ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi", "u_tilde", "u_raw", "status")
 DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/V", "m/s^3", "m/s^3", "V", "1")
@@ -117,18 +120,27 @@ class Guard:
     ref: ca.SX
 
 
+def measured_fields(params: Params) -> tuple[int, ...]:
+    """Indices into MEAS_NAMES the configured step reads: v and a only when they are measured."""
+    return (0, 1, 2, 3, 4) if params.estimator.kind == "measured" else (0, 1, 3)
+
+
 def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
     """Check every measurement and reference field before the law uses it.
 
     A bad field never reaches the arithmetic: the law runs on safe stand-ins
     (rest at the nominal pressure) and the caller's output is replaced by the
-    fallback, so no NaN or Inf can enter the output or the state.
+    fallback, so no NaN or Inf can enter the output or the state. Fields the
+    configuration does not read (v and a with an estimator) are not checked: they
+    are replaced by 0 and cannot reach the law.
     """
     g = params.guard
-    nonfinite = ca.logic_not(_all([_finite(meas[i]) for i in range(len(MEAS_NAMES))]))
+    used = measured_fields(params)
+    nonfinite = ca.logic_not(_all([_finite(meas[i]) for i in used]))
     band = ca.logic_not(_all([ca.logic_and(meas[i] >= g.p_lo, meas[i] <= g.p_hi) for i in (0, 1)]))
     stroke = ca.logic_not(ca.fabs(meas[3]) <= g.y_abs)
-    rng = ca.logic_not(ca.logic_and(ca.fabs(meas[2]) <= g.v_abs, ca.fabs(meas[4]) <= g.a_abs))
+    rng = (ca.logic_not(ca.logic_and(ca.fabs(meas[2]) <= g.v_abs, ca.fabs(meas[4]) <= g.a_abs)) if 4 in used
+           else ca.SX(0))
     limits = (g.y_ref_abs, g.dy_ref_abs, g.ddy_ref_abs, g.dddy_ref_abs)
     ref_bad = ca.logic_not(_all([ca.fabs(ref[i]) <= limits[i] for i in range(len(REF_NAMES))]))
     meas_ok = ca.logic_not(ca.logic_or(ca.logic_or(nonfinite, band), ca.logic_or(stroke, rng)))
@@ -141,8 +153,9 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX) -> Guard:
                  (ca.logic_and(stroke, finite), STATUS_STROKE),
                  (ca.logic_and(rng, finite), STATUS_MEAS_RANGE), (ref_bad, STATUS_REF_INVALID))
     ok = ca.logic_and(meas_ok, ref_ok)
+    read = ca.vertcat(*[meas[i] if i in used else ca.SX(0) for i in range(len(MEAS_NAMES))])
     return Guard(meas_ok=meas_ok, ref_ok=ref_ok, bits=bits,
-                 meas=ca.if_else(ok, meas, safe_meas), ref=ca.if_else(ok, ref, safe_ref))
+                 meas=ca.if_else(ok, read, safe_meas), ref=ca.if_else(ok, ref, safe_ref))
 
 
 def model_point(params: Params, x: ca.SX) -> ca.SX:
@@ -150,7 +163,7 @@ def model_point(params: Params, x: ca.SX) -> ca.SX:
     pressures clamped to [domain.p_min, domain.p_max] [Pa] and y to [-domain.y_max, domain.y_max] [m].
 
     The certificate (``design.certificate``) bounds Phi from below on that box, so the clamp
-    carries the bound to every input the guard accepts. v is left as measured: Phi does not
+    carries the bound to every input the guard accepts. v is left as estimated: Phi does not
     depend on it and Psi's v terms are physics, not a fit.
     """
     dom = params.domain
@@ -163,7 +176,7 @@ def model_point(params: Params, x: ca.SX) -> ca.SX:
 
 
 def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
-    cp = params.controller
+    cp, ep = params.controller, params.estimator
     tF_in = ca.SX.sym("t_F")
     meas_in = ca.SX.sym("meas", len(MEAS_NAMES))
     ref_in = ca.SX.sym("ref", len(REF_NAMES))
@@ -171,16 +184,19 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
     meas, ref = guard.meas, guard.ref
     tF_ok = _finite(tF_in)
     tF = ca.if_else(tF_ok, ca.fmin(ca.fmax(tF_in, cp.t_F_min), cp.t_F_max), cp.t_F)
-    xs0 = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
+    # The estimator starts from the first sample: the position as measured, at rest unless v, a are measured.
+    xe0 = (ca.vertcat(meas[3], meas[2], meas[4], 0.0, 0.0) if ep.kind == "measured"
+           else estimator.initial(ep.kind, meas[3]))
+    xs0 = ca.vertcat(xe0[0] - ref[0], xe0[1] - ref[1], xe0[2] - ref[2])
     # delta(0) of the sampled loop: the continuous design misses x_s(t_F) = 0 by O(Ts) under ZOH.
-    d0 = nominal.delta0_sx(c, tF, xs0, cp.Ts)
+    d0 = nominal.delta0_sx(c, tF, xs0, cp.Ts, cp.t_F_max)
     # Observer prior of a(0) (proposed: e(0) = 0), or sigma''(0) for s_ism (reference [18]).
-    s0 = meas[4] if kind == "proposed" else xs0[2]
+    s0 = xe0[2] if kind == "proposed" else xs0[2]
     # A bad first sample gives a plan and a prior from the stand-ins: start as after a
     # fallback (mode 2), so the first good sample restarts the observer and recovery re-plans.
     mode0 = (ca.if_else(ca.logic_and(guard.meas_ok, guard.ref_ok), MODE_PLAN, MODE_RESTART) if kind == "proposed"
              else ca.SX(MODE_PLAN))
-    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, nominal.horizon_samples(tF, cp.Ts), 0.0, ref[0], mode0)
+    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, nominal.horizon_samples(tF, cp.Ts), 0.0, ref[0], mode0, xe0)
     status = guard.bits + _bits(
         (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
         (ca.logic_not(ca.logic_and(guard.meas_ok, guard.ref_ok)), STATUS_FALLBACK))
@@ -188,8 +204,8 @@ def _init(params: Params, c: nominal.Chain, kind: str) -> ca.Function:
 
 
 def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray, kind: str) -> ca.Function:
-    cp, dom, rp = params.controller, params.domain, params.recovery
-    terms = actuator_terms(params)
+    cp, dom, rp, ep = params.controller, params.domain, params.recovery, params.estimator
+    terms = actuator_terms(params, cp.decomposition)
     x_sym, su_sym = terms.model.x, terms.model.su
     Ts = cp.Ts
     state = ca.SX.sym("state", len(STATE_NAMES))
@@ -198,8 +214,10 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     guard = validate(params, meas_in, ref_in)
     meas, ref = guard.meas, guard.ref
     ok = ca.logic_and(guard.meas_ok, guard.ref_ok)
-    x = meas[0:4]
-    xs = ca.vertcat(meas[3] - ref[0], meas[2] - ref[1], meas[4] - ref[2])
+    xe = state[11:11 + estimator.N_STATE]
+    est = estimator.correct(ep.kind, ep, Ts, xe, meas[3], meas[2], meas[4])
+    x = ca.vertcat(meas[0], meas[1], est.v, est.y)
+    xs = ca.vertcat(est.y - ref[0], est.v - ref[1], est.a - ref[2])
     s = xs[2]  # s = G x_s = sigma''
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
     contact = ca.logic_and(ok, ca.fabs(meas[3]) > rp.y_contact) if kind == "proposed" else ca.SX(0)
@@ -207,14 +225,14 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     mode = state[10]
     if kind == "proposed":
         # After a fallback the prior is stale by the length of the gap: restart it from the
-        # measurement (e = 0, as at init) and skip one extrapolation, so the held v1 resumes
+        # estimate (e = 0, as at init) and skip one extrapolation, so the held v1 resumes
         # without a kick that the slow nominal loop would turn into centimetres.
         restart = mode > 0.5 * (MODE_RECOVERY + MODE_RESTART)
-        s_mem = ca.if_else(restart, meas[4], state[4])
+        s_mem = ca.if_else(restart, est.a, state[4])
         v1 = state[5]
-        # The observer runs on the measured acceleration a (s = a - y_ref''), so a jump
+        # The observer runs on the acceleration a (s = a - y_ref''), so a jump
         # in the reference cannot masquerade as a disturbance.
-        corr = observer.correct(meas[4], s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
+        corr = observer.correct(est.a, s_mem, v1, cp.k1, cp.k2, Ts, cp.observer)
         # On an end stop the contact force is outside the model: an observer left running
         # would wind v1 up to ~1e4 m/s^3 and take seconds to unwind once free. Hold the
         # estimate at v1 (no correction) until the carriage is off the stop.
@@ -222,8 +240,8 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
         z = ca.if_else(contact, v1, corr.z)
         z_prev = ca.if_else(restart, z, state[8])
         # z_k is the disturbance averaged over the last sample; u_d acts over the next
-        # one. Extrapolating z linearly removes the one-sample lag Ts*Lambda', which the
-        # slow nominal loop (static gain 1 m per m/s^3) would turn into metres of error.
+        # one. Extrapolating z linearly removes the one-sample lag Ts*Lambda', which a
+        # slow nominal loop (Q = I: static gain 1 m per m/s^3) turns into millimetres.
         u_d = -(z + cp.z_extrapolation * (z - z_prev))
         # Leave recovery only with x_s in the exit box and a settled observer, |e| <= Ts^2 k2
         # (e is 0 on the implicit scheme's sliding set; the margin lets a noisy acceleration
@@ -250,7 +268,8 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # admits more (0.3-9 bar, 75 mm), where Phi can change sign. Evaluate the model on the
     # domain, so Phi >= the certified bound holds for every sample the guard accepts.
     x_model = model_point(params, x)
-    Psi = ca.substitute(terms.nf.Psi, x_sym, x_model) - ref[3]
+    Psi_x = terms.nf.Psi if cp.decomposition == "model" else ca.substitute(terms.nf.Psi, terms.a, est.a)
+    Psi = ca.substitute(Psi_x, x_sym, x_model) - ref[3]
     su = ca.if_else(u_tilde - Psi >= 0, 1.0, -1.0)
     Phi = ca.substitute(ca.substitute(terms.nf.Phi, su_sym, su), x_sym, x_model)
     Phi_div = ca.fmax(Phi, cp.phi_floor)
@@ -261,25 +280,29 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     saturated = ca.fabs(u_raw) > dom.u_max
     if kind == "proposed":
         s_next, v1_next = observer.predict(corr, u_tilde_applied + ref[3], cp.k2, Ts, cp.observer)
-        # In contact: predict from the measured acceleration with the held estimate.
-        s_next = ca.if_else(contact, meas[4] + Ts * (u_tilde_applied + ref[3] + v1), s_next)
+        # In contact: predict from the estimated acceleration with the held estimate.
+        s_next = ca.if_else(contact, est.a + Ts * (u_tilde_applied + ref[3] + v1), s_next)
         v1_next = ca.if_else(contact, v1, v1_next)
         mode_next = ca.if_else(ca.logic_or(recovering, ca.logic_or(saturated, contact)), MODE_RECOVERY, MODE_PLAN)
     else:
         s_next, v1_next = s_mem, v1 + Ts * u_n
         mode_next = ca.SX(MODE_PLAN)
+    # The estimator's prior: the known jerk over the next sample is the model's, Psi + Phi u.
+    xe_next = estimator.propagate(ep.kind, ep, Ts, xe, meas[3], est, u_tilde_applied + ref[3])
     # delta is unstable: freeze it after t_F, and while the recovery law has the loop.
     propagate = ca.logic_and(active, ca.logic_not(recovering))
     delta_next = ca.if_else(propagate, ca.mtimes(ca.DM(E), delta), delta)
     k_next = ca.fmin(k + 1.0, K_CLAMP)
     z_next = z if kind == "proposed" else ca.SX(0)
-    good_next = ca.vertcat(k_next, delta_next, s_next, v1_next, u, N_F, z_next, ref[0], mode_next)
+    good_next = ca.vertcat(k_next, delta_next, s_next, v1_next, u, N_F, z_next, ref[0], mode_next, xe_next)
     # Fallback: 0 V centres both spools (only leakage flows), which holds the carriage
     # instead of driving it on a stale voltage; observer and delta wait for good data.
-    # The plan is broken by the wait, so the proposed law resumes in recovery.
+    # The plan is broken by the wait, so the proposed law resumes in recovery; the
+    # estimator coasts on its kinematic prediction.
     fallback_mode = MODE_RESTART if kind == "proposed" else MODE_PLAN
     delta_held = state[1:4] if kind == "proposed" else delta_next  # [18]: as specified before recovery existed
-    held = ca.vertcat(k_next, delta_held, state[4:6], 0.0, N_F, state[8:10], fallback_mode)
+    held = ca.vertcat(k_next, delta_held, state[4:6], 0.0, N_F, state[8:10], fallback_mode,
+                      estimator.hold(ep.kind, Ts, xe))
     state_next = ca.if_else(ok, good_next, held)
     u_out = ca.if_else(ok, u, 0.0)
     status = guard.bits + _bits(

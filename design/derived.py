@@ -5,6 +5,21 @@
     \\sigma''' = \\Psi(x) + \\Lambda(F_{ext}, \\dot F_{ext}) + \\Phi(x, \\operatorname{sign} u)\\, u
 
 Here ``Psi`` excludes :math:`-y_{ref}'''`; the control law subtracts it.
+
+How :math:`y'''` is split between Psi and Lambda is a design choice (:data:`DECOMPOSITIONS`):
+
+* ``"model"``: the paper's eq. (3), every state derivative from the model,
+  :math:`\\Psi = L_f^3 h`, :math:`\\Lambda = b_v F_{ext}/M^2 - \\dot F_{ext}/M`.
+* ``"acceleration"``: the acceleration signal a (measured or estimated; it contains
+  :math:`F_{ext}`) replaces the model of :math:`\\dot v` in the last derivative,
+
+  .. math::
+
+      \\Psi_a(x, a) = \\frac{S k r T}{M}\\Big(\\frac{\\varphi(p_P)}{V_P} - \\frac{\\varphi(p_N)}{V_N}\\Big)
+                    - \\frac{k S^2 v}{M}\\Big(\\frac{p_P}{V_P} + \\frac{p_N}{V_N}\\Big) - \\frac{b_v}{M} a,
+      \\qquad \\Lambda_a = -\\dot F_{ext}/M
+
+  (derived by :func:`design.lie.normal_form_with_signals`, not written here).
 """
 
 from __future__ import annotations
@@ -13,9 +28,15 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from design.lie import NormalForm, normal_form
+from design.lie import NormalForm, normal_form, normal_form_with_signals
 from design.params import Params
-from design.plant import ControlAffine, actuator
+from design.plant import STATE_NAMES, ControlAffine, actuator
+
+# decomposition -> {signal name: name of the state component whose time derivative it stands for}
+DECOMPOSITIONS: dict[str, dict[str, str]] = {
+    "model": {},
+    "acceleration": {"a": "v"},
+}
 
 
 @dataclass(frozen=True)
@@ -24,6 +45,11 @@ class ActuatorTerms:
 
     ``Phi(x, su)``, ``Psi(x)`` and ``Lambda(F, dF)`` with x = [p_N, p_P, v, y] [Pa, Pa, m/s, m],
     su = sign u, F [N], dF [N/s]; results in m/s^3 per V (Phi) or m/s^3.
+
+    For a decomposition with signals, ``Psi`` takes them after x, in the order of ``signals``:
+    ``Psi(x, a)`` with a [m/s^2] for ``"acceleration"``; ``nf.Psi`` is then an SX in ``model.x``
+    and ``nf.signals`` (see :attr:`a`), for the caller to substitute. ``Phi`` and the signature of
+    ``Lambda`` are the same for every decomposition.
     """
 
     model: ControlAffine
@@ -31,20 +57,61 @@ class ActuatorTerms:
     Phi: ca.Function
     Psi: ca.Function
     Lambda: ca.Function
+    decomposition: str = "model"
+    signals: tuple[str, ...] = ()
+
+    def signal(self, name: str) -> ca.SX:
+        """The SX symbol of the signal ``name`` (an entry of ``signals``) in ``nf.Psi``."""
+        if name not in self.signals:
+            raise ValueError(f"signal = {name!r}: not a signal of decomposition {self.decomposition!r}; "
+                             f"allowed values are {list(self.signals)}")
+        return self.nf.signals[self.signals.index(name)]
+
+    @property
+    def a(self) -> ca.SX:
+        """The acceleration symbol a [m/s^2] of the ``"acceleration"`` decomposition."""
+        return self.signal("a")
 
 
-def actuator_terms(params: Params) -> ActuatorTerms:
-    """Run the Lie engine on eq. (1) with h = y and the F_ext direction d."""
+def actuator_terms(params: Params, decomposition: str = "model") -> ActuatorTerms:
+    """Run the Lie engine on eq. (1) with h = y and the F_ext direction d.
+
+    Parameters
+    ----------
+    params : Params
+        Plant constants and flow fits.
+    decomposition : str, optional
+        A key of :data:`DECOMPOSITIONS`: ``"model"`` (default, the paper's eq. (3)) or
+        ``"acceleration"`` (a signal for dv/dt is available).
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``decomposition``, or if the model's relative degree is not 3.
+    """
+    if decomposition not in DECOMPOSITIONS:
+        raise ValueError(f"decomposition = {decomposition!r}: allowed values are {sorted(DECOMPOSITIONS)}")
     m = actuator(params)
-    nf = normal_form(m.f, m.g, m.h, m.x, d=m.d)
+    if decomposition == "model":
+        nf = normal_form(m.f, m.g, m.h, m.x, d=m.d)
+    else:
+        uses = DECOMPOSITIONS[decomposition]
+        syms = {name: ca.SX.sym(name) for name in uses}
+        nf = normal_form_with_signals(m.f, m.g, m.h, m.x, d=m.d,
+                                      available={STATE_NAMES.index(comp): syms[name] for name, comp in uses.items()})
     if nf.r != 3:
         raise ValueError(f"relative degree = {nf.r}: the actuator model must have relative degree 3")
+    # Signal names in the order of nf.signals (ascending state index).
+    names = tuple(nf.signals[j].name() for j in range(nf.signals.numel()))
     F, dF = nf.w[0], nf.w[1]
     return ActuatorTerms(
         model=m,
         nf=nf,
         Phi=ca.Function("Phi", [m.x, m.su], [nf.Phi], ["x", "su"], ["Phi"]),
-        Psi=ca.Function("Psi", [m.x], [nf.Psi], ["x"], ["Psi"]),
+        Psi=ca.Function("Psi", [m.x, *(nf.signals[j] for j in range(len(names)))], [nf.Psi], ["x", *names],
+                        ["Psi"]),
         Lambda=ca.Function("Lambda", [ca.vertcat(F, dF)],
                            [ca.substitute(nf.Lambda, nf.w[2:], ca.SX.zeros(nf.w.numel() - 2))], ["F"], ["Lambda"]),
+        decomposition=decomposition,
+        signals=names,
     )

@@ -12,7 +12,10 @@ On the chain of r integrators :math:`\\dot x_s = A x_s + B \\tilde u`:
     \\delta(0) = -W(t_F)^{-1} e^{A_c t_F} x_s(0)
 
 W is the upper-right block of :math:`\\exp(H t_F)`, :math:`H = [[A_c, B B^T], [0, -A_c^T]]`
-(Van Loan), which is how both the numeric and the symbolic (embedded) versions compute it.
+(Van Loan): this continuous design reproduces the paper's table. The controller uses the
+sampled design (:func:`plan_gain`), which meets x_s = 0 exactly at sample N under the
+zero-order hold and is written in delta(t_F), so that only stable matrices are raised to
+powers.
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-# Fixed scaling-and-squaring for the symbolic matrix exponential: with
-# ||H t_F|| / 2^SQUARINGS < 0.3 for t_F <= 10 s, a degree-TAYLOR series is
+# Fixed scaling-and-squaring for the symbolic matrix exponential of the continuous design
+# (Q = I): with ||H t_F|| / 2^SQUARINGS < 0.3 for t_F <= 10 s, a degree-TAYLOR series is
 # accurate to double precision, and the same ops run every call (no branches).
 SQUARINGS = 10
 TAYLOR = 12
@@ -103,38 +106,64 @@ def delta_transition(c: Chain, Ts: float) -> np.ndarray:
     return sla.expm(-c.Ac.T * Ts)
 
 
-def sampled_generator(c: Chain, Ts: float) -> np.ndarray:
-    """Generator H_d of the sampled nominal loop: one sample of [x_s; delta] is expm(H_d Ts).
+def sampled_loop(c: Chain, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sampled nominal loop (ZOH, Ts): (A_cl, G, S).
 
-    The loop holds u_n over each sample (ZOH): x_{k+1} = (A_d - B_d B^T M) x_k + B_d B^T delta_k,
-    delta_{k+1} = expm(-A_c^T Ts) delta_k. Its N-step map is expm(H_d N Ts), which the
-    embedded init evaluates for a run-time t_F exactly as it would the continuous one.
+    x_{k+1} = A_cl x_k + G delta_k with A_cl = A_d - B_d B^T M, G = B_d B^T, and
+    delta_{k+1} = S^{-1} delta_k, S = expm(A_c^T Ts) (stable; delta itself grows).
     """
     r = c.r
     Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, r + 1))]]) * Ts)
     Ad, Bd = Z[:r, :r], Z[:r, r:]
-    F = np.zeros((2 * r, 2 * r))
-    F[:r, :r] = Ad - Bd @ c.B.T @ c.M
-    F[:r, r:] = Bd @ c.B.T
-    F[r:, r:] = delta_transition(c, Ts)
-    Hd = sla.logm(F)
-    if np.max(np.abs(Hd.imag)) > 1e-12:
-        raise ValueError(f"Ts = {Ts!r} s: the sampled nominal loop has no real logarithm")
-    return np.real(Hd) / Ts
+    return Ad - Bd @ c.B.T @ c.M, Bd @ c.B.T, sla.expm(c.Ac.T * Ts)
 
 
 def plan_gain(c: Chain, t_F: float, Ts: float) -> np.ndarray:
-    """The r x r matrix K with delta(0) = K x_s(0) for the sampled loop and horizon t_F."""
+    """The r x r matrix K with delta(0) = K x_s(0) for the sampled loop and horizon t_F.
+
+    With N = round(t_F / Ts) and the plan written in delta_N = delta(t_F) (so delta(0) = S^N delta_N):
+
+    .. math::
+
+        x_N = A_{cl}^N x_0 + G_N \\delta_N, \\quad G_N = \\sum_{m=1}^{N} A_{cl}^{m-1} G S^m,
+        \\quad \\delta(0) = -S^N G_N^{-1} A_{cl}^N x_0
+
+    Every power is of a stable matrix, so this is well conditioned for any horizon; written
+    in delta(0) directly (the Gramian of the unstable delta) it loses e^{2 |lambda| t_F}, which
+    for poles near 10 1/s and t_F = 3 s is the whole double mantissa. The terms are built by
+    binary powering (:func:`plan_terms`), as the embedded init does.
+    """
     _check_tf(t_F)
-    N = horizon_samples(t_F, Ts)
-    G = sla.expm(sampled_generator(c, Ts) * (N * Ts))
-    return -np.linalg.solve(G[: c.r, c.r :], G[: c.r, : c.r])
+    Acl, G, S = sampled_loop(c, Ts)
+    AN, SN, GN = plan_terms(Acl, G, S, int(horizon_samples(t_F, Ts)))
+    return -SN @ np.linalg.solve(GN, AN)
+
+
+def plan_terms(Acl: np.ndarray, G: np.ndarray, S: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A_cl^N, S^N, G_N) by binary powering: G_{n1 + n2} = G_{n1} + A_cl^{n1} G_{n2} S^{n1}."""
+    r = Acl.shape[0]
+    A_pow, S_pow, G_pow = Acl, S, G @ S
+    A_acc, S_acc, G_acc = np.eye(r), np.eye(r), np.zeros((r, r))
+    while N:
+        if N & 1:
+            G_acc = G_acc + A_acc @ G_pow @ S_acc
+            A_acc, S_acc = A_acc @ A_pow, S_acc @ S_pow
+        N >>= 1
+        if N:
+            G_pow = G_pow + A_pow @ G_pow @ S_pow
+            A_pow, S_pow = A_pow @ A_pow, S_pow @ S_pow
+    return A_acc, S_acc, G_acc
 
 
 def delta0_sampled(c: Chain, t_F: float, xs0: np.ndarray, Ts: float) -> np.ndarray:
     """delta(0) that steers the sampled (ZOH, Ts) loop to x_s = 0 at sample N = round(t_F / Ts)."""
     xs0 = np.asarray(xs0, dtype=float).reshape(-1)
     return plan_gain(c, t_F, Ts) @ xs0
+
+
+def horizon_bits(t_F_max: float, Ts: float) -> int:
+    """Bits of the largest horizon N the embedded init must represent."""
+    return max(1, int(horizon_samples(t_F_max, Ts)).bit_length())
 
 
 def _expm_sx(H: np.ndarray, t: ca.SX) -> ca.SX:
@@ -158,20 +187,37 @@ def horizon_samples(t_F: float | ca.SX, Ts: float) -> float | ca.SX:
     return float(max(1, int(np.floor(t_F / Ts + 0.5))))
 
 
-def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None) -> ca.SX:
+def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None, t_F_max: float = 10.0) -> ca.SX:
     """delta(0) as a CasADi expression in t_F and x_s(0), for the embedded init.
 
     Continuous design (Van Loan) when ``Ts`` is None, else the sampled design of
-    :func:`delta0_sampled`; a 3x3 solve by CasADi's symbolic QR, heap-free in C.
+    :func:`plan_gain`, evaluated for a run-time N by binary powering: A_cl^N, S^N and
+    G_N are built from their values at N = 2^i, one bit of N per stage (fixed ops, no
+    branches but if_else, ``horizon_bits(t_F_max, Ts)`` stages), with
+    G_{n1 + n2} = G_{n1} + A_cl^{n1} G_{n2} S^{n1}. A 3x3 solve by CasADi's symbolic QR,
+    heap-free in C.
     """
     r = c.r
     if Ts is None:
         E = _expm_sx(van_loan(c), t_F)
-    else:
-        N = horizon_samples(t_F, Ts)
-        E = _expm_sx(sampled_generator(c, Ts), N * Ts)
-    W, Phi = E[:r, r:], E[:r, :r]
-    return -ca.solve(W, ca.mtimes(Phi, xs0))
+        W, Phi = E[:r, r:], E[:r, :r]
+        return -ca.solve(W, ca.mtimes(Phi, xs0))
+    N = horizon_samples(t_F, Ts)
+    Acl, G, S = sampled_loop(c, Ts)
+    A_pow, S_pow, G_pow = ca.SX(ca.DM(Acl)), ca.SX(ca.DM(S)), ca.SX(ca.DM(G @ S))  # n = 1
+    A_acc, S_acc, G_acc = ca.SX.eye(r), ca.SX.eye(r), ca.SX.zeros(r, r)  # n = 0
+    rest = N
+    for i in range(horizon_bits(t_F_max, Ts)):
+        bit = rest - 2.0 * ca.floor(rest / 2.0)  # N's bit i, 0 or 1 (exact: N < 2^53)
+        take = bit > 0.5
+        G_acc = ca.if_else(take, G_acc + ca.mtimes([A_acc, G_pow, S_acc]), G_acc)
+        A_acc = ca.if_else(take, ca.mtimes(A_acc, A_pow), A_acc)
+        S_acc = ca.if_else(take, ca.mtimes(S_acc, S_pow), S_acc)
+        rest = ca.floor(rest / 2.0)
+        if i + 1 < horizon_bits(t_F_max, Ts):
+            G_pow = G_pow + ca.mtimes([A_pow, G_pow, S_pow])
+            A_pow, S_pow = ca.mtimes(A_pow, A_pow), ca.mtimes(S_pow, S_pow)
+    return -ca.mtimes(S_acc, ca.solve(G_acc, ca.mtimes(A_acc, xs0)))
 
 
 def nominal_control(c: Chain, xs: np.ndarray | ca.SX, delta: np.ndarray | ca.SX, active: bool | ca.SX) -> ca.SX:

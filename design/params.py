@@ -18,9 +18,9 @@ DEFAULT_PATH = Path(__file__).with_name("actuator.toml")
 
 INF = math.inf
 
-# t_F range [s] over which the embedded init's delta(0) (design.nominal.delta0_sx, fixed scaling
-# and squaring) agrees with scipy to 1e-10 relative (tests/test_nominal.py checks the whole range):
-# 3e-13 at 10 s, 2e-12 at 15 s, 2e-8 at 30 s; below 5 ms the sampled Gramian is near singular.
+# Hard limits on t_F [s]: the embedded init (design.nominal.delta0_sx) is checked against the
+# definition in long double to 1e-10 relative over the configured [t_F_min, t_F_max] of each
+# profile (tests/test_model_domain.py); below 10 ms the plan's Gramian is near singular.
 T_F_VERIFIED = (0.01, 10.0)
 
 
@@ -86,6 +86,30 @@ class Controller:
     z_extrapolation: float = _f("samples", 0.0, 2.0)
     K_ism: float = _f("m/s^3", 0.0, lo_open=True)
     phi_floor: float = _f("(m/s^3)/V", 0.0, lo_open=True)
+    decomposition: str = field(metadata={"unit": "", "choices": ("model", "acceleration")})
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """The state estimator inside the step (design.estimator): what gives the law y', y''."""
+
+    kind: str = field(metadata={"unit": "", "choices": ("measured", "levant", "eso")})
+    L: float = _f("m/s^3", 0.0, lo_open=True)
+    q_w: float = _f("(m/s^5)^2/Hz", 0.0, lo_open=True)
+    q_j: float = _f("(m/s^3)^2/Hz", 0.0)
+    sigma_y: float = _f("m", 0.0)
+    q_y: float = _f("m", 0.0)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """The bench's sensors as the simulated bench produces them (truth side; harness.sensors)."""
+
+    y_quant: float = _f("m", 0.0)
+    y_noise: float = _f("m", 0.0)
+    p_noise: float = _f("Pa", 0.0)
+    p_offset: float = _f("Pa", 0.0)
+    delay: int = _f("samples", 0, 10)
 
 
 @dataclass(frozen=True)
@@ -169,8 +193,11 @@ class Params:
     recovery: Recovery
     guard: Guard
     certificate: Certificate
+    estimator: Estimator
+    sensors: Sensors
     fit: Fit | None
     source: str = ""
+    profile: str = ""
 
 
 def _check_number(name: str, value: Any, meta: dict[str, Any]) -> float:
@@ -271,25 +298,49 @@ def _cross_checks(p: Params) -> None:
                              "where both psi fits are positive")
 
 
-def from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
-    """Validate a parsed TOML document and build :class:`Params`."""
+def _apply_profile(data: dict[str, Any], profile: str) -> dict[str, Any]:
+    """The document with ``[profile.<name>]``'s values in place of the defaults (one level of tables)."""
+    profiles = data.get("profile", {})
+    if not isinstance(profiles, dict) or profile not in profiles:
+        raise ValueError(f"profile = {profile!r}: allowed values are {sorted(profiles) if isinstance(profiles, dict) else []}")
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items() if k != "profile"}
+    for section, values in profiles[profile].items():
+        if section not in out or not isinstance(values, dict):
+            raise ValueError(f"profile.{profile}.{section}: not a section of the parameter file")
+        for key, value in values.items():
+            if key not in out[section]:
+                raise ValueError(f"profile.{profile}.{section}.{key}: unknown key of [{section}]")
+            out[section][key] = value
+    return out
+
+
+def from_dict(data: dict[str, Any], source: str = "<dict>", profile: str | None = None) -> Params:
+    """Validate a parsed TOML document and build :class:`Params`.
+
+    ``profile`` (e.g. ``"paper"``) replaces values by those of ``[profile.<name>]``.
+    """
+    if profile is not None:
+        data = _apply_profile(data, profile)
+    else:
+        data = {k: v for k, v in data.items() if k != "profile"}
     sections = {"plant": Plant, "domain": Domain, "valve": Valve, "controller": Controller,
-                "recovery": Recovery, "guard": Guard, "certificate": Certificate}
+                "recovery": Recovery, "guard": Guard, "certificate": Certificate, "estimator": Estimator,
+                "sensors": Sensors}
     unknown = sorted(set(data) - set(sections) - {"fit"})
     if unknown:
-        raise ValueError(f"[{unknown[0]}]: unknown section; allowed are {sorted([*sections, 'fit'])}")
+        raise ValueError(f"[{unknown[0]}]: unknown section; allowed are {sorted([*sections, 'fit', 'profile'])}")
     built: dict[str, Any] = {}
     for name, cls in sections.items():
         if name not in data:
             raise ValueError(f"[{name}]: missing section")
         built[name] = _build(cls, data[name], name)
     fit = _build(Fit, data["fit"], "fit") if "fit" in data else None
-    p = Params(**built, fit=fit, source=source)
+    p = Params(**built, fit=fit, source=source, profile=profile or "")
     _cross_checks(p)
     return p
 
 
-def load(path: str | Path = DEFAULT_PATH, *, require_fit: bool = True) -> Params:
+def load(path: str | Path = DEFAULT_PATH, *, require_fit: bool = True, profile: str | None = None) -> Params:
     """Load and validate the parameter file.
 
     Raises
@@ -307,7 +358,7 @@ def load(path: str | Path = DEFAULT_PATH, *, require_fit: bool = True) -> Params
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"parameter file {str(path)!r}: not valid TOML ({exc})") from None
-    p = from_dict(data, source=str(path))
+    p = from_dict(data, source=str(path), profile=profile)
     if require_fit and p.fit is None:
         raise ValueError(f"[fit] in {str(path)!r}: missing; run `python -m design fit` to identify the polynomials")
     return p

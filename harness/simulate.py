@@ -104,61 +104,70 @@ PAPER_FORCE = Force(500.0, 0.5)
 NO_FORCE = Force(0.0, 0.5)
 
 
+SENSOR_KINDS = ("ideal", "bench")
+
+
 @dataclass
 class Sensors:
-    """Measurements from the plant state.
+    """What the controller reads from the simulated bench, as MEAS_NAMES = (p_N, p_P, v, y, a).
 
-    ``ideal``: exact p_N, p_P, v, y and the acceleration dv/dt at the sample.
-    Otherwise position noise ``y_noise`` [m, std] quantised to ``y_quant`` [m],
-    pressure noise ``p_noise`` [Pa, std], and v, a from a Levant differentiator
-    of order 2 with bound ``L`` [m/s^3] on |y'''| (spec section 8), integrated
-    with ``substeps`` Euler steps per sample.
+    ``kind = "ideal"``: exact p_N, p_P, v, y and the acceleration dv/dt at the sample.
+    ``kind = "bench"``: the bench's own measurement set (``[sensors]`` of the parameter
+    file, :meth:`bench`): y with white noise ``y_noise`` [m, std] quantised to ``y_quant`` [m];
+    p_N, p_P with white noise ``p_noise`` [Pa, std] and calibration offsets
+    ``-p_offset``, ``+p_offset`` [Pa]; no velocity or acceleration sensor (those fields are NaN,
+    which only the ``measured`` estimator would read). ``delay`` [samples] delays every field.
+    Per sample the generator draws one normal for y, then two for the pressures.
     """
 
-    ideal: bool = True
+    kind: str = "ideal"
     y_noise: float = 0.0
     y_quant: float = 0.0
     p_noise: float = 0.0
-    L: float = 2000.0
-    substeps: int = 20
+    p_offset: float = 0.0
+    delay: int = 0
     seed: int = 0
-    z: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rng: np.random.Generator = field(init=False)
+    _past: list[np.ndarray] = field(init=False, default_factory=list)
 
     def __post_init__(self) -> None:
+        if self.kind not in SENSOR_KINDS:
+            raise ValueError(f"Sensors.kind = {self.kind!r}: allowed values are {list(SENSOR_KINDS)}")
         for name in ("y_noise", "y_quant", "p_noise"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
                 raise ValueError(f"Sensors.{name} = {getattr(self, name)!r}: allowed range is [0, inf)")
-        if not self.L > 0:
-            raise ValueError(f"Sensors.L = {self.L!r} m/s^3: allowed range is (0, inf)")
+        if not np.isfinite(self.p_offset):
+            raise ValueError(f"Sensors.p_offset = {self.p_offset!r} Pa: allowed range is (-inf, inf)")
+        if not (isinstance(self.delay, int) and 0 <= self.delay <= 10):
+            raise ValueError(f"Sensors.delay = {self.delay!r} samples: allowed range is 0 .. 10")
         self.rng = np.random.default_rng(self.seed)
 
-    def reset(self, y0: float) -> None:
-        self.z = np.array([y0, 0.0, 0.0])
+    @classmethod
+    def bench(cls, params: Params, *, scale: float = 1.0, seed: int = 0, delay: int | None = None,
+              p_offset: float | None = None) -> Sensors:
+        """The bench sensors of ``params.sensors``, with the noise levels times ``scale``."""
+        sp = params.sensors
+        return cls(kind="bench", y_noise=scale * sp.y_noise, y_quant=sp.y_quant, p_noise=scale * sp.p_noise,
+                   p_offset=sp.p_offset if p_offset is None else p_offset,
+                   delay=sp.delay if delay is None else delay, seed=seed)
+
+    def reset(self) -> None:
         self.rng = np.random.default_rng(self.seed)
+        self._past = []
 
-    def measure(self, x: np.ndarray, accel: float, Ts: float) -> np.ndarray:
-        if self.ideal:
-            return np.array([x[0], x[1], x[2], x[3], accel])
-        y = x[3] + self.y_noise * self.rng.standard_normal()
-        if self.y_quant > 0:
-            y = self.y_quant * np.round(y / self.y_quant)
-        p = x[:2] + self.p_noise * self.rng.standard_normal(2)
-        self._differentiate(y, Ts)
-        return np.array([p[0], p[1], self.z[1], y, self.z[2]])
-
-    def _differentiate(self, y: float, Ts: float) -> None:
-        h = Ts / self.substeps
-        L = self.L
-        z = self.z
-        for _ in range(self.substeps):
-            e = z[0] - y
-            se = np.sign(e)
-            d0 = -2.0 * L ** (1 / 3) * abs(e) ** (2 / 3) * se + z[1]
-            d1 = -2.12 * L ** (2 / 3) * abs(e) ** (1 / 3) * se + z[2]
-            d2 = -1.1 * L * se
-            z = z + h * np.array([d0, d1, d2])
-        self.z = z
+    def measure(self, x: np.ndarray, accel: float) -> np.ndarray:
+        if self.kind == "ideal":
+            m = np.array([x[0], x[1], x[2], x[3], accel])
+        else:
+            y = x[3] + self.y_noise * self.rng.standard_normal()
+            if self.y_quant > 0:
+                y = self.y_quant * np.round(y / self.y_quant)
+            p = x[:2] + self.p_noise * self.rng.standard_normal(2) + np.array([-self.p_offset, self.p_offset])
+            m = np.array([p[0], p[1], np.nan, y, np.nan])
+        self._past.append(m)
+        if len(self._past) > self.delay + 1:
+            self._past.pop(0)
+        return self._past[0].copy()  # the sample from `delay` samples ago (the first one until then)
 
 
 @lru_cache(maxsize=16)
@@ -218,9 +227,12 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
     n = int(round(duration / Ts))
     integ, accel = _plant(params, valve, force)
     sensors = sensors or Sensors()
+    if sensors.kind == "bench" and params.estimator.kind == "measured":
+        raise ValueError("sensors.kind = 'bench' has no velocity or acceleration sensor: estimator.kind = 'measured' "
+                         "needs sensors 'ideal' (an accelerometer); choose estimator 'levant' or 'eso'")
     p0 = leak_equilibrium(params, valve)
     x = np.array([p0, p0, 0.0, 0.0])
-    sensors.reset(x[3])
+    sensors.reset()
     rec_x, rec_m, rec_r, rec_u, rec_d = (np.zeros((n, k)) for k in (4, 5, 4, 1, len(control_law.DIAG_NAMES)))
     it = range(n)
     if progress:
@@ -230,7 +242,7 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
     for k in it:
         t = k * Ts
         a = float(accel(x, 0.0, force.value(t)))  # a does not depend on u
-        meas = sensors.measure(x, a, Ts)
+        meas = sensors.measure(x, a)
         if fault is not None:
             meas = fault(k, meas)
         ref = reference(t)

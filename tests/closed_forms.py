@@ -157,3 +157,63 @@ def phi_cf(p: Params, x: np.ndarray, su: float) -> float:
 def psi_cf(p: Params, x: np.ndarray, dddy_ref: float) -> float:
     """Psi of spec section 3, eq. (3), including -y_ref''', at one state (see :func:`closed_form_psi`)."""
     return float(closed_form_psi(p, np.asarray(x, dtype=float), dddy_ref))
+
+
+# --- the "acceleration" decomposition of y''' (issue 11, item 3) ---------------------------------
+#
+# When a signal a for dv/dt is available, the last derivative uses it instead of the model of dv/dt.
+# From eq. (1), y'' = dv/dt = (S (p_P - p_N) - b_v v - F_ext) / M, so
+#
+#     y''' = (S (p_P' - p_N') - b_v a - F_ext') / M,
+#
+# and with p_P', p_N' from eq. (1) (spec section 2) the u-free, F_ext-free part is
+#
+#     Psi_a    = S k r T / M (phi(p_P)/V_P - phi(p_N)/V_N) - k S^2 v / M (p_P/V_P + p_N/V_N) - b_v a / M
+#     Lambda_a = -F_ext' / M
+#
+# (the b_v F_ext / M^2 term of eq. (3) is inside a). With a = (S (p_P - p_N) - b_v v - F_ext) / M,
+# Psi_a + Lambda_a is Psi + Lambda of eq. (3).
+
+
+def closed_form_psi_accel_terms(p: Params, X: np.ndarray, a: np.ndarray | float) -> list[np.ndarray]:
+    """The three terms of Psi_a, y''' with the acceleration signal a for dv/dt (see above).
+
+    Parameters
+    ----------
+    p : Params
+        Plant constants and flow fits.
+    X : numpy.ndarray
+        States, shape (4, n) (or (4,)): rows p_N, p_P, v, y.
+    a : array_like
+        Acceleration signal [m/s^2], shape (n,) (or scalar).
+
+    Returns
+    -------
+    list of numpy.ndarray
+        [S k r T / M (phi(p_P)/V_P - phi(p_N)/V_N), -k S^2 v / M (p_P/V_P + p_N/V_N), -b_v a / M];
+        the first two are those of eq. (3) (../shared/spec/model-and-control.md, section 3).
+    """
+    pl, fit = p.plant, p.fit
+    p_N, p_P, v, y = X[0], X[1], X[2], X[3]
+    V_P, V_N = _volumes(p, y)
+    return [
+        pl.S * pl.k * pl.r * pl.T / pl.M * (fit_poly(fit.phi, p_P) / V_P - fit_poly(fit.phi, p_N) / V_N),
+        -pl.k * pl.S**2 * v / pl.M * (p_P / V_P + p_N / V_N),
+        -pl.b_v / pl.M * np.asarray(a, dtype=float),
+    ]
+
+
+def closed_form_psi_accel(p: Params, X: np.ndarray, a: np.ndarray | float) -> np.ndarray:
+    """Psi_a(x, a): the sum of :func:`closed_form_psi_accel_terms` (without -y_ref''')."""
+    return sum(closed_form_psi_accel_terms(p, X, a))
+
+
+def closed_form_lambda_accel(p: Params, dF: np.ndarray | float) -> np.ndarray:
+    """Lambda_a = -F_ext' / M [m/s^3], with dF = F_ext' [N/s] (see the derivation above)."""
+    return -np.asarray(dF, dtype=float) / p.plant.M
+
+
+def closed_form_accel(p: Params, X: np.ndarray, F: np.ndarray | float) -> np.ndarray:
+    """The true acceleration of eq. (1): a = (S (p_P - p_N) - b_v v - F_ext) / M [m/s^2]."""
+    pl = p.plant
+    return (pl.S * (X[1] - X[0]) - pl.b_v * X[2] - np.asarray(F, dtype=float)) / pl.M

@@ -14,7 +14,15 @@ import pytest
 from design import derived
 from design import params as params_mod
 from design.params import Params
-from tests.closed_forms import closed_form_lambda, closed_form_phi, closed_form_psi_terms
+from tests.closed_forms import (
+    closed_form_accel,
+    closed_form_lambda,
+    closed_form_lambda_accel,
+    closed_form_phi,
+    closed_form_psi_accel,
+    closed_form_psi_accel_terms,
+    closed_form_psi_terms,
+)
 
 N_POINTS = 2000
 
@@ -126,3 +134,121 @@ def test_terms_track_the_parameters(p: Params) -> None:
     a = np.asarray(derived.actuator_terms(p).Phi.map(100)(X, 1.0)).ravel()
     b = np.asarray(derived.actuator_terms(heavy).Phi.map(100)(X, 1.0)).ravel()
     np.testing.assert_allclose(b, a / 2, rtol=1e-13)
+
+
+# --- the "acceleration" decomposition (issue 11, item 3) ------------------------------------------
+#
+# Reference: tests/closed_forms.py, closed_form_psi_accel / closed_form_lambda_accel, derived there
+# from spec section 2, eq. (1) and section 3, eq. (3) with the signal a in place of the model of dv/dt.
+
+
+@pytest.fixture(scope="module")
+def accel(p: Params) -> derived.ActuatorTerms:
+    return derived.actuator_terms(p, "acceleration")
+
+
+def random_accelerations(n: int, seed: int) -> np.ndarray:
+    """Random acceleration signals a in the operating domain, |a| < 50 m/s^2."""
+    return np.random.default_rng(seed).uniform(-50.0, 50.0, n)
+
+
+def test_decomposition_metadata(terms: derived.ActuatorTerms, accel: derived.ActuatorTerms) -> None:
+    assert terms.decomposition == "model" and terms.signals == ()
+    assert terms.nf.signals.numel() == 0 and terms.nf.available == ()
+    assert accel.decomposition == "acceleration" and accel.signals == ("a",)
+    # The signal stands for dv/dt, state index 2 of x = [p_N, p_P, v, y].
+    assert accel.nf.available == (2,)
+    assert accel.a.is_symbolic() and accel.a.name() == "a"
+    assert accel.Psi.n_in() == 2 and accel.Psi.name_in() == ["x", "a"] and accel.Psi.nnz_in(0) == 4
+    assert accel.Lambda.name_in() == terms.Lambda.name_in() == ["F"]
+    with pytest.raises(ValueError, match=r"allowed values are \[\]"):
+        terms.signal("a")  # the model decomposition has no signal
+
+
+def test_psi_accel_closed_form(p: Params, accel: derived.ActuatorTerms) -> None:
+    X = random_states(p, N_POINTS, seed=21)
+    a = random_accelerations(N_POINTS, seed=22)
+    got = np.asarray(accel.Psi.map(N_POINTS)(X, a)).ravel()
+    want = closed_form_psi_accel(p, X, a)
+    parts = closed_form_psi_accel_terms(p, X, a)
+    # closed_form_psi_accel (tests/closed_forms.py): terms of both signs, rounding bound 1e-12 of sum |term|.
+    scale = np.sum(np.abs(parts), axis=0)
+    np.testing.assert_array_less(np.abs(got - want), 1e-12 * scale)
+    ok = np.abs(want) > 1e-3 * scale
+    assert ok.mean() > 0.99
+    np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=0)
+
+
+def test_psi_accel_is_linear_in_a(p: Params, accel: derived.ActuatorTerms) -> None:
+    # d Psi_a / d a = -b_v / M (closed_form_psi_accel): a constant, a enters linearly.
+    dPsi = ca.jacobian(accel.nf.Psi, accel.a)
+    assert not ca.depends_on(dPsi, ca.vertcat(accel.model.x, accel.a))
+    np.testing.assert_allclose(float(ca.evalf(dPsi)), -p.plant.b_v / p.plant.M, rtol=1e-15)
+
+
+def test_lambda_accel_closed_form(p: Params, accel: derived.ActuatorTerms) -> None:
+    rng = np.random.default_rng(23)
+    F = rng.uniform(-3000, 3000, N_POINTS)
+    dF = rng.uniform(-3000, 3000, N_POINTS)
+    got = np.asarray(accel.Lambda.map(N_POINTS)(np.vstack([F, dF]))).ravel()
+    # closed_form_lambda_accel: Lambda_a = -F'/M, a single term, so a plain relative tolerance.
+    np.testing.assert_allclose(got, closed_form_lambda_accel(p, dF), rtol=1e-14, atol=0)
+    # Spec section 9: F = 500 sin(0.5 t) has F'(0) = 250 N/s: Lambda_a = -250/3.4 m/s^3, whatever F is.
+    np.testing.assert_allclose(float(accel.Lambda([123.0, 250.0])), -250.0 / 3.4, rtol=1e-14)
+
+
+def test_accel_decomposition_matches_eq3(p: Params, terms: derived.ActuatorTerms,
+                                         accel: derived.ActuatorTerms) -> None:
+    # Psi_a(x, a_true) + Lambda_a(F') = Psi(x) + Lambda(F, F') of eq. (3), with a_true the acceleration
+    # of eq. (1): both decompositions split the same y''' (tests/closed_forms.py, derivation of Psi_a).
+    X = random_states(p, N_POINTS, seed=24)
+    rng = np.random.default_rng(25)
+    F = rng.uniform(-3000, 3000, N_POINTS)
+    dF = rng.uniform(-3000, 3000, N_POINTS)
+    a_true = closed_form_accel(p, X, F)
+    W = np.vstack([F, dF])
+    lhs = np.asarray(accel.Psi.map(N_POINTS)(X, a_true)).ravel() + np.asarray(accel.Lambda.map(N_POINTS)(W)).ravel()
+    rhs = np.asarray(terms.Psi.map(N_POINTS)(X)).ravel() + np.asarray(terms.Lambda.map(N_POINTS)(W)).ravel()
+    # Rounding bound relative to the size of every term on both sides.
+    M, b_v = p.plant.M, p.plant.b_v
+    scale = (np.sum(np.abs(closed_form_psi_terms(p, X)), axis=0)
+             + np.sum(np.abs(closed_form_psi_accel_terms(p, X, a_true)), axis=0)
+             + np.abs(b_v * F / M**2) + 2 * np.abs(dF / M))
+    np.testing.assert_array_less(np.abs(lhs - rhs), 1e-12 * scale)
+    # (An exact zero_test of the difference does not apply: the two graphs round the float constants
+    # b_v/M^2 and (b_v/M)(1/M) differently, so they differ as exact rationals by ~1 ulp.)
+
+
+def test_phi_identical_between_decompositions(p: Params, terms: derived.ActuatorTerms,
+                                             accel: derived.ActuatorTerms) -> None:
+    # g_v = 0 (eq. (1)): the signal a does not contain u, so Phi = L_g L_f^2 h is unchanged.
+    X = random_states(p, N_POINTS, seed=26)
+    for su in (1.0, -1.0):
+        np.testing.assert_array_equal(np.asarray(accel.Phi.map(N_POINTS)(X, su)),
+                                      np.asarray(terms.Phi.map(N_POINTS)(X, su)))
+    assert accel.Phi.serialize() == terms.Phi.serialize()
+
+
+def test_accel_dependencies(accel: derived.ActuatorTerms) -> None:
+    # Psi_a has no F (it is inside a); Lambda_a has no x, no a and no F (only F'); neither has F''.
+    nf, m = accel.nf, accel.model
+    assert not ca.depends_on(nf.Psi, nf.w)
+    assert ca.depends_on(nf.Psi, accel.a)
+    assert not ca.depends_on(nf.Psi, m.su)
+    assert not ca.depends_on(nf.Lambda, m.x)
+    assert not ca.depends_on(nf.Lambda, accel.a)
+    assert not ca.depends_on(nf.Lambda, nf.w[0])
+    assert ca.depends_on(nf.Lambda, nf.w[1])
+    assert not ca.depends_on(nf.Lambda, nf.w[2])
+
+
+def test_unknown_decomposition_raises(p: Params) -> None:
+    with pytest.raises(ValueError, match=r"decomposition = 'jerk': allowed values are \['acceleration', 'model'\]"):
+        derived.actuator_terms(p, "jerk")
+
+
+def test_default_decomposition_is_model(p: Params, terms: derived.ActuatorTerms) -> None:
+    # actuator_terms(p) and actuator_terms(p, "model") build the same CasADi graphs (generated C unchanged).
+    explicit = derived.actuator_terms(p, "model")
+    for name in ("Phi", "Psi", "Lambda"):
+        assert getattr(explicit, name).serialize() == getattr(terms, name).serialize()

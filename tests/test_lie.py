@@ -348,3 +348,138 @@ def test_relative_degree_one_with_disturbance() -> None:
     np.testing.assert_allclose(evaluate(x, nf.Phi, pts), 3.0, rtol=1e-15)
     np.testing.assert_allclose(evaluate(x, nf.Psi, pts), -2 * pts[0], rtol=1e-15)
     np.testing.assert_allclose(evaluate(x, nf.Lambda, pts, nf.w, W), pts[0] * W[0], rtol=1e-15)
+
+
+# --- normal_form_with_signals: an available signal replaces the model of a derivative -------------
+#
+# Mass-spring-damper driven by a force actuator with lag (relative degree 3), x = [q, q', F_a]:
+#     m q'' = -k q - c q' + F_a + w,   tau F_a' = u - F_a,   y = q.
+# By hand: y'' = (-k q - c q' + F_a + w)/m, and differentiating once more,
+#     y''' = (-k q' - c q'' + F_a')/m + w'/m.
+# Model of q'' (normal_form): q'' = (-k q - c q' + F_a + w)/m, so
+#     Phi = 1/(m tau),  Psi = (-k q' - c (-k q - c q' + F_a)/m - F_a/tau)/m,  Lambda = -c w/m^2 + w'/m.
+# Acceleration signal s for q'' (available = {1: s}); s contains w, so
+#     Phi = 1/(m tau),  Psi_s = (-k q' - c s - F_a/tau)/m,  Lambda_s = w'/m.
+# Dyadic constants keep every float operation exact, so identities can go through the exact zero_test.
+
+LM, LK, LC, LTAU = 2.0, 40.0, 1.5, 0.25
+
+
+def lagged() -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+    x = ca.SX.sym("x", 3)  # [q, q', F_a]
+    q, dq, Fa = x[0], x[1], x[2]
+    f = ca.vertcat(dq, (-LK * q - LC * dq + Fa) / LM, -Fa / LTAU)
+    g = ca.vertcat(0, 0, 1.0 / LTAU)
+    d = ca.vertcat(0, 1.0 / LM, 0)
+    return x, f, g, q, d
+
+
+def test_signals_textbook_model_case() -> None:
+    x, f, g, h, d = lagged()
+    nf = lie.normal_form(f, g, h, x, d=d)
+    assert nf.r == 3 and nf.signals.numel() == 0 and nf.available == ()
+    pts = RNG.uniform(-2, 2, (3, 300))
+    W = RNG.uniform(-10, 10, (3, 300))
+    q, dq, Fa = pts
+    np.testing.assert_allclose(evaluate(x, nf.Phi, pts), 1 / (LM * LTAU), rtol=1e-15)
+    want = (-LK * dq - LC * (-LK * q - LC * dq + Fa) / LM - Fa / LTAU) / LM  # by hand, above
+    np.testing.assert_allclose(evaluate(x, nf.Psi, pts), want, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(evaluate(x, nf.Lambda, pts, nf.w, W), -LC * W[0] / LM**2 + W[1] / LM, rtol=1e-14,
+                               atol=1e-14)
+
+
+def test_signals_textbook_acceleration() -> None:
+    x, f, g, h, d = lagged()
+    s = ca.SX.sym("s")
+    nf = lie.normal_form_with_signals(f, g, h, x, d=d, available={1: s})
+    assert nf.r == 3 and nf.available == (1,) and nf.signals.numel() == 1 and nf.signals[0].name() == "s"
+    pts = RNG.uniform(-2, 2, (3, 300))
+    S = RNG.uniform(-50, 50, (1, 300))
+    W = RNG.uniform(-10, 10, (3, 300))
+    q, dq, Fa = pts
+    xs = ca.vertcat(x, s)
+    # Hand-derived answer above: Psi_s = (-k q' - c s - F_a/tau)/m, Lambda_s = w'/m, Phi = 1/(m tau).
+    np.testing.assert_allclose(evaluate(xs, nf.Psi, np.vstack([pts, S])), (-LK * dq - LC * S[0] - Fa / LTAU) / LM,
+                               rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(evaluate(x, nf.Lambda, pts, nf.w, W), W[1] / LM, rtol=1e-15)
+    np.testing.assert_allclose(evaluate(x, nf.Phi, pts), 1 / (LM * LTAU), rtol=1e-15)
+    assert not ca.depends_on(nf.Psi, ca.vertcat(x[0], nf.w))  # no q (it came only through q''), no w
+    assert not ca.depends_on(nf.Lambda, ca.vertcat(x, s, nf.w[0]))
+    # Same y''' as the model decomposition once s is the true q'' (exact zero test: dyadic constants).
+    model = lie.normal_form(f, g, h, x, d=d)
+    s_true = f[1] + d[1] * nf.w[0]
+    diff = (ca.substitute(nf.Psi, s, s_true) + nf.Lambda
+            - ca.substitute(model.Psi + model.Lambda, model.w, nf.w))
+    res = lie.zero_test(diff, ca.vertcat(x, nf.w))
+    assert res.zero and res.p_false_zero < 1e-60
+
+
+def test_signals_two_signals_and_unused_signal() -> None:
+    x, f, g, h, d = lagged()
+    sq, s, sy = ca.SX.sym("sq"), ca.SX.sym("s"), ca.SX.sym("sy")
+    # Signals for q' and q'': by hand Psi = (-k sq - c s - F_a/tau)/m; ordered by state index.
+    nf = lie.normal_form_with_signals(f, g, h, x, d=d, available={1: s, 0: sq})
+    assert nf.available == (0, 1) and [nf.signals[j].name() for j in range(2)] == ["sq", "s"]
+    pts = RNG.uniform(-2, 2, (5, 200))
+    want = (-LK * pts[3] - LC * pts[4] - pts[2] / LTAU) / LM
+    np.testing.assert_allclose(evaluate(ca.vertcat(x, sq, s), nf.Psi, pts), want, rtol=1e-13, atol=1e-12)
+    # Without a disturbance direction Lambda is 0, as in normal_form.
+    nf0 = lie.normal_form_with_signals(f, g, h, x, available={1: sy})
+    assert float(ca.evalf(nf0.Lambda)) == 0.0 and ca.depends_on(nf0.Psi, sy)
+
+
+def test_signals_state_dependent_disturbance_stays_in_lambda() -> None:
+    # F_a' = (u - F_a)/tau + F_a w as well: w also drives F_a, which has no signal, so that part stays.
+    x, f, g, h, _ = lagged()
+    d = ca.vertcat(0, 1.0 / LM, x[2])
+    s = ca.SX.sym("s")
+    model = lie.normal_form(f, g, h, x, d=d)
+    nf = lie.normal_form_with_signals(f, g, h, x, d=d, available={1: s})
+    pts = RNG.uniform(-2, 2, (3, 200))
+    W = RNG.uniform(-10, 10, (3, 200))
+    # By hand: model Lambda = -c w/m^2 + w'/m + F_a w/m; with s for q'': Lambda_s = w'/m + F_a w/m.
+    np.testing.assert_allclose(evaluate(x, model.Lambda, pts, model.w, W),
+                               -LC * W[0] / LM**2 + W[1] / LM + pts[2] * W[0] / LM, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(evaluate(x, nf.Lambda, pts, nf.w, W), W[1] / LM + pts[2] * W[0] / LM, rtol=1e-13,
+                               atol=1e-13)
+
+
+def test_signals_empty_is_normal_form() -> None:
+    x, f, g, h, d = lagged()
+    for avail in (None, {}):
+        a, b = lie.normal_form_with_signals(f, g, h, x, d=d, available=avail), lie.normal_form(f, g, h, x, d=d)
+        assert a.r == b.r and a.available == () and a.signals.numel() == 0
+        for name in ("Phi", "Psi", "Lambda"):
+            assert str(getattr(a, name)) == str(getattr(b, name))
+
+
+def test_signals_reject_signal_containing_u() -> None:
+    # Lagged system: g_2 = 1/tau != 0, so a signal for F_a' would contain u and hide the input.
+    x, f, g, h, d = lagged()
+    with pytest.raises(ValueError, match=r"available\[2\]: g\[2\] is not identically zero"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={2: ca.SX.sym("sF")})
+    # Force-driven mass-spring-damper (r = 2): the acceleration contains u (g_1 = 1/m).
+    xm, fm, gm, hm = mechanical()
+    with pytest.raises(ValueError, match="would contain u"):
+        lie.normal_form_with_signals(fm, gm, hm, xm, available={1: ca.SX.sym("acc")})
+    # ... also when g_i is zero only up to a sign symbol it does not vanish for: g = su (not zero).
+    su = ca.SX.sym("su")
+    with pytest.raises(ValueError, match="would contain u"):
+        lie.normal_form_with_signals(fm, ca.vertcat(0, su), hm, xm, available={1: ca.SX.sym("acc")})
+
+
+def test_signals_reject_bad_arguments() -> None:
+    x, f, g, h, d = lagged()
+    s = ca.SX.sym("s")
+    with pytest.raises(ValueError, match=r"available\[3\]: not a state index; allowed are the integers 0..2"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={3: s})
+    with pytest.raises(ValueError, match="not a state index"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={"v": s})  # type: ignore[dict-item]
+    with pytest.raises(ValueError, match="one scalar symbol"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={1: 2 * s})
+    with pytest.raises(ValueError, match="one scalar symbol"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={1: ca.SX.sym("s2", 2)})
+    with pytest.raises(ValueError, match="state or disturbance symbol"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={1: x[0]})
+    with pytest.raises(ValueError, match=r"already used for available\[0\]"):
+        lie.normal_form_with_signals(f, g, h, x, d=d, available={0: s, 1: s})

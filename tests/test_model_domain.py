@@ -27,8 +27,11 @@ def guard_box(rng: np.random.Generator, n: int) -> np.ndarray:
                       rng.uniform(-G.y_abs, G.y_abs, n), rng.uniform(-G.a_abs, G.a_abs, n)])
 
 
-def states(n: int, v1: float) -> np.ndarray:
+def states(n: int, v1: float, y: np.ndarray | float = 0.0) -> np.ndarray:
+    """States with the observer's v1 = ``v1`` and the estimator's prior at the measured position y
+    (so the estimate the model is evaluated at is the measurement, whatever the estimator)."""
     x = np.zeros((len(cl.STATE_NAMES), n))
+    x[IDX["y_hat"]] = y
     x[IDX["v1"]] = x[IDX["z_prev"]] = v1
     x[IDX["N_F"]] = round(CP.t_F / CP.Ts)
     return x
@@ -48,7 +51,7 @@ def test_phi_above_floor_over_the_whole_guard_box_casadi(sign: float) -> None:
     meas = guard_box(rng, N_POINTS)
     ref = np.zeros((len(cl.REF_NAMES), N_POINTS))
     ctl = cl.build(P, "proposed")
-    _, _, diag = ctl.step.map(N_POINTS)(states(N_POINTS, -sign * V1_SIGN), meas, ref)
+    _, _, diag = ctl.step.map(N_POINTS)(states(N_POINTS, -sign * V1_SIGN, meas[3]), meas, ref)
     diag = np.asarray(diag)
     status = diag[DIAG["status"]].astype(np.int64)
     assert not np.any(status & cl.FAULT_MASK)  # every point is one the guard accepts
@@ -74,6 +77,7 @@ def test_phi_above_floor_over_the_whole_guard_box_c(sign: float) -> None:
     phi = np.empty(N_POINTS)
     bits = 0
     for k in range(N_POINTS):
+        x0[IDX["y_hat"]] = meas[3, k]
         c.x = x0
         _, d = c.step(meas[:, k], ref)
         phi[k] = d[DIAG["Phi"]]
@@ -89,19 +93,42 @@ def test_loader_requires_the_domain_inside_the_positive_psi_range() -> None:
         params._cross_checks(bad)
 
 
-def test_embedded_delta0_verified_over_the_whole_t_f_range() -> None:
-    # Issue 12: <= 1e-10 relative against scipy (design.nominal.delta0_sampled, expm/solve) wherever t_F may be set.
-    lo, hi = params.T_F_VERIFIED
-    c = nominal.chain(3, np.diag(CP.Q_diag))
+def _plan_reference(c: nominal.Chain, Ns: list[int]) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(A_cl^N, S^N, G_N) at each N by the definition G_N = sum_{m=1}^N A_cl^{m-1} G S^m, summed term by
+    term in long double (64-bit mantissa): independent of the binary powering under test."""
+    Acl, G, S = (m.astype(np.longdouble) for m in nominal.sampled_loop(c, CP.Ts))
+    A, Sm, GN = np.eye(3, dtype=np.longdouble), S.copy(), np.zeros((3, 3), dtype=np.longdouble)
+    out, want = {}, set(Ns)
+    for m in range(1, max(Ns) + 1):
+        GN = GN + A @ G @ Sm
+        A, Sm = A @ Acl, Sm @ S
+        if m in want:
+            out[m] = (A.astype(float), (Sm @ np.linalg.inv(S.astype(float))).astype(float), GN.astype(float))
+    return out
+
+
+@pytest.mark.parametrize("profile", [None, "accelerometer"])
+def test_embedded_delta0_verified_over_the_whole_t_f_range(profile: str | None) -> None:
+    # Issue 12: <= 1e-10 relative wherever t_F may be set, for the shipped design (poles near 10 1/s)
+    # and for Q = I (near 1 1/s). Reference: the definition, in long double (above).
+    p = params.load(profile=profile)
+    cp = p.controller
+    c = nominal.chain(3, np.diag(cp.Q_diag))
     tf, x = ca.SX.sym("t_F"), ca.SX.sym("x", 3)
-    f = ca.Function("d0", [tf, x], [nominal.delta0_sx(c, tf, x, CP.Ts)])
-    worst = 0.0
-    for t_F in np.concatenate([np.linspace(lo, hi, 300), [lo, hi]]):
+    f = ca.Function("d0", [tf, x], [nominal.delta0_sx(c, tf, x, cp.Ts, cp.t_F_max)])
+    t_grid = np.concatenate([np.linspace(cp.t_F_min, cp.t_F_max, 40), [0.0123, 2.0, 3.0]])
+    Ns = [int(nominal.horizon_samples(t, cp.Ts)) for t in t_grid]
+    ref = _plan_reference(c, Ns)
+    worst_sx = worst_np = 0.0
+    for t_F, N in zip(t_grid, Ns, strict=True):
+        AN, SN, GN = ref[N]
         for x0 in np.eye(3):
-            want = nominal.delta0_sampled(c, t_F, x0, CP.Ts)
-            got = np.asarray(f(t_F, x0)).ravel()
-            worst = max(worst, float(np.max(np.abs(got - want)) / np.max(np.abs(want))))
-    assert worst <= 1e-10, worst
+            want = -SN @ np.linalg.solve(GN, AN @ x0)
+            scale = np.max(np.abs(want))
+            worst_sx = max(worst_sx, float(np.max(np.abs(np.asarray(f(t_F, x0)).ravel() - want)) / scale))
+            worst_np = max(worst_np, float(np.max(np.abs(nominal.delta0_sampled(c, t_F, x0, cp.Ts) - want)) / scale))
+    assert worst_sx <= 1e-10, worst_sx  # the embedded init (C is the same graph: SIL lockstep)
+    assert worst_np <= 1e-10, worst_np  # the design-time value (recovery re-plan gain, tests)
 
 
 @pytest.mark.parametrize("field,value", [("t_F_max", 30.0), ("t_F_min", 0.001)])

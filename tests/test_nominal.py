@@ -189,7 +189,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.parametrize("xs0,expected", TABLE)
 def test_cli_delta0_json(xs0: np.ndarray, expected: np.ndarray) -> None:
-    out = run_cli("delta0", "--tf", "2", "--x0", *[repr(float(v)) for v in xs0], "--json")
+    # The paper's table is the paper's design (Q = I): its profile (issue 11: the default is the bench design).
+    out = run_cli("--profile", "paper", "delta0", "--tf", "2", "--x0", *[repr(float(v)) for v in xs0], "--json")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert set(data) == {"delta0", "tf", "x0"}
@@ -199,7 +200,7 @@ def test_cli_delta0_json(xs0: np.ndarray, expected: np.ndarray) -> None:
 
 
 def test_cli_delta0_text() -> None:
-    out = run_cli("delta0", "--tf", "2", "--x0", "0", "-0.04", "0")
+    out = run_cli("--profile", "paper", "delta0", "--tf", "2", "--x0", "0", "-0.04", "0")
     assert out.returncode == 0, out.stderr
     assert "[0.9079, 0.8989, 0.2791]" in out.stdout  # spec section 5 table, printed to 4 decimals
 
