@@ -302,7 +302,8 @@ def _apply_profile(data: dict[str, Any], profile: str) -> dict[str, Any]:
     """The document with ``[profile.<name>]``'s values in place of the defaults (one level of tables)."""
     profiles = data.get("profile", {})
     if not isinstance(profiles, dict) or profile not in profiles:
-        raise ValueError(f"profile = {profile!r}: allowed values are {sorted(profiles) if isinstance(profiles, dict) else []}")
+        names = sorted(profiles) if isinstance(profiles, dict) else []
+        raise ValueError(f"profile = {profile!r}: allowed values are {names}")
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items() if k != "profile"}
     for section, values in profiles[profile].items():
         if section not in out or not isinstance(values, dict):
