@@ -111,6 +111,8 @@ def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
     info["median_cpu_s"] = float(np.median(cpu))
     info["rss_peak_mb"] = _maxrss_mb()
     info["duration"] = duration
+    if name == "fast":  # why: timing a run whose integration broke would benchmark garbage
+        info["sim_failed"] = bool(fsim.run(p).sim_failed)
     np.save(out, y)
     return info
 
@@ -161,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{args.duration / r['median_s']:>16.1f}"
               f"{t_ref / r['median_s']:>13.1f}x{vs_scipy:>10}{dy:>13.2e}{r['rss_peak_mb']:>15.1f}"
               f"{r['rss_peak_mb'] - r['rss_setup_mb']:>12.1f}")
+    if results.get("fast", {}).get("sim_failed"):
+        print("\nfast: WARNING: the run is a simulator failure (harness.fastsim.SIM_FAIL_CRITERIA)")
     if "fast" in results:
         print(f"\nfast: library build/load {results['fast']['build_s']:.2f} s (cache under build/fastsim/); "
               f"run times {', '.join(f'{t * 1e3:.1f}' for t in sorted(results['fast']['times_s'])[:5])} ms (best 5)")

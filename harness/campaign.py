@@ -61,10 +61,14 @@ BATCH = 25  # runs per Dask task: ~0.25 s of work at 10 s per run, amortises the
 METRIC_COLUMNS = ("sigma_tF", "xs_tF_norm", "max_sigma_after_tF", "max_sigma_after_tF_0.1", "rms_sigma_after_tF",
                   "total_variation_u", "energy_u2", "time_saturated", "time_phi_floor", "p_min", "p_max",
                   "y_absmax", "n_nonfinite")
+# The simulator-failure record of each run (harness.fastsim: FastRun.metrics); in the table, not in the
+# percentile summary (a failed run's metrics are NaN, and these are mostly 0 / NaN).
+SIM_FAIL_COLUMNS = ("n_sim_fail", "t_sim_fail", "sim_fail_bits")
 METRIC_UNITS = {"sigma_tF": "m", "xs_tF_norm": "1 (mixed SI)", "max_sigma_after_tF": "m",
                 "max_sigma_after_tF_0.1": "m", "rms_sigma_after_tF": "m", "total_variation_u": "V",
                 "energy_u2": "V^2 s", "time_saturated": "s", "time_phi_floor": "s", "p_min": "Pa", "p_max": "Pa",
-                "y_absmax": "m", "n_nonfinite": "samples"}
+                "y_absmax": "m", "n_nonfinite": "samples", "n_sim_fail": "samples", "t_sim_fail": "s",
+                "sim_fail_bits": "1"}
 
 
 @dataclass(frozen=True)
@@ -144,18 +148,48 @@ def inputs(spec: RunSpec, p0: float, n: int, sensors: str, params) -> tuple[np.n
     return p, z * std
 
 
-FAILURES = ("beyond stroke", "non-finite state", "max error after t_F")
+# Failure categories, in the order classify tests them (a run gets the first that applies). A simulator
+# failure comes first: its other metrics are NaN, and a blown-up |y| is not a stroke the controller made.
+FAILURES = ("simulator failure", "beyond stroke", "non-finite controller output", "max error after t_F")
 
 
 def classify(m: dict[str, float], y_max: float) -> str:
-    """Failure reason, "<one of FAILURES>: <detail>" ('' when the run passed)."""
+    """Failure reason of one run, ``"<one of FAILURES>: <detail>"`` ('' when the run passed).
+
+    Parameters
+    ----------
+    m : dict
+        ``harness.fastsim.FastRun.metrics()`` of the run.
+    y_max : float
+        Stroke limit [m] (``params.domain.y_max``).
+
+    Returns
+    -------
+    str
+        The reason; ``"simulator failure: ..."`` (the plant integration broke, see
+        ``harness.fastsim.SIM_FAIL_CRITERIA``) is tested before every other category.
+    """
+    if m["sim_failure"] > 0 or m["n_sim_fail"] > 0:
+        return (f"simulator failure: {fs.describe_sim_fail(m['sim_fail_bits'])} at t = {m['t_sim_fail']:.3f} s "
+                f"({m['n_sim_fail']:.0f} samples, {m['n_nonfinite']:.0f} non-finite)")
     if m["y_absmax"] > y_max:
         return f"beyond stroke: |y| reached {m['y_absmax'] * 1e3:.1f} mm > {y_max * 1e3:.0f} mm"
-    if m["n_nonfinite"] > 0 or not math.isfinite(m["energy_u2"]):
-        return f"non-finite state: {m['n_nonfinite']:.0f} samples"
+    if not (math.isfinite(m["energy_u2"]) and math.isfinite(m["total_variation_u"])):
+        # why: the plant state is checked by the simulator; this is the controller's own output
+        return "non-finite controller output: u was NaN or +/-Inf"
     if m["max_sigma_after_tF"] > FAIL_MAX_SIGMA:  # NaN (run ends before t_F) does not fail
         return f"max error after t_F: {m['max_sigma_after_tF'] * 1e3:.2f} mm > {FAIL_MAX_SIGMA * 1e3:.0f} mm"
     return ""
+
+
+def failure_counts(table: Rows) -> dict[str, int]:
+    """Runs per :data:`FAILURES` category (every category, 0 included), from the rows' ``reason``."""
+    counts = dict.fromkeys(FAILURES, 0)
+    for r in table:
+        if r["failed"]:
+            k = r["reason"].split(":")[0]
+            counts[k] = counts.get(k, 0) + 1
+    return counts
 
 
 _SIMS: dict[str, fs.FastSim] = {}  # per worker process: library path -> loaded simulator
@@ -197,7 +231,8 @@ def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float, param
                **{f"spread_{k}": v for k, v in spec.spread.items()},
                "y_noise": spec.y_noise, "y_quant": spec.y_quant, "p_noise": spec.p_noise, "v_noise": spec.v_noise,
                "a_noise": spec.a_noise, "L": spec.L,
-               **{k: float(m[k]) for k in METRIC_COLUMNS}, "failed": bool(reason), "reason": reason}
+               **{k: float(m[k]) for k in METRIC_COLUMNS + SIM_FAIL_COLUMNS}, "failed": bool(reason),
+               "reason": reason}
         rows.append(row)
     return rows
 
@@ -335,14 +370,17 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None)
            if cfg.sensors == "noisy" else "")
         + (f", Levant L log-uniform [{L_RANGE[0]:g}, {L_RANGE[1]:g}] m/s^3" if cfg.sensors == "levant" else "")
         + (" (sensors ideal: noise draws unused)" if cfg.sensors == "ideal" else "") + ".", ""]
-    lines += [f"Failures: **{len(fails)} / {n}** ({100.0 * len(fails) / max(n, 1):.1f} %); criteria: non-finite "
-              f"state, |y| > y_max (stroke), max |sigma| after t_F > {FAIL_MAX_SIGMA * 1e3:g} mm.", ""]
-    if fails:
-        kinds: dict[str, int] = {}
-        for r in fails:
-            k = r["reason"].split(":")[0]
-            kinds[k] = kinds.get(k, 0) + 1
-        lines += ["| failure | runs |", "|---|---|"] + [f"| {k} | {v} |" for k, v in sorted(kinds.items())] + [""]
+    lines += [f"Failures: **{len(fails)} / {n}** ({100.0 * len(fails) / max(n, 1):.1f} %); criteria, in this "
+              "order: simulator failure (the plant integration broke: non-finite or impossible state, or an "
+              "unstable RK4 step; the run's metrics are NaN), |y| > y_max (stroke), non-finite controller "
+              f"output, max |sigma| after t_F > {FAIL_MAX_SIGMA * 1e3:g} mm.", ""]
+    # why every category, 0 included: a reader must see that simulator failures were looked for
+    lines += ["| failure | runs |", "|---|---|"] + [f"| {k} | {v} |" for k, v in failure_counts(table).items()] + [""]
+    sim_fails = [r for r in table if r["reason"].startswith(FAILURES[0])]
+    if sim_fails:
+        lines += ["Simulator failures (index: reason): " + "; ".join(
+            f"#{r['index']}: {r['reason'].split(': ', 1)[1]}" for r in sim_fails[:20])
+            + (" ..." if len(sim_fails) > 20 else "") + ".", ""]
     lines += ["| metric | unit | p5 | p50 | p95 | p99 | max | mean |", "|---|---|---|---|---|---|---|---|"]
     for col in METRIC_COLUMNS:
         vals = _percentiles(column(table, col).astype(float))
@@ -408,7 +446,10 @@ def plot_histograms(table: Rows, path: Path) -> None:
 
 
 def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path, params, k: int = 4) -> list[int]:
-    """Re-simulate the k runs with the largest max |sigma| after t_F (deterministic) and plot them."""
+    """Re-simulate the k runs with the largest max |sigma| after t_F (deterministic) and plot them.
+
+    Simulator failures rank last (their metrics are NaN; the summary lists them).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -416,6 +457,8 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path
 
     sim = _worker_sim(lib)
     key = np.nan_to_num(column(table, "max_sigma_after_tF").astype(float), nan=np.inf)
+    # why: a simulator failure's metrics are NaN, not large; it is listed in the summary, not ranked here
+    key[np.array([str(r["reason"]).startswith(FAILURES[0]) for r in table], dtype=bool)] = -np.inf
     worst = [int(table[j]["index"]) for j in np.argsort(-key, kind="stable")[:k]]
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     for j, i in enumerate(worst):

@@ -17,12 +17,34 @@ and the integrator sub-step.
 Integrator: classical RK4, ``substeps`` = 2 steps per sample (h = 0.5 ms; input held, F_ext at the
 stage times). Measured closed-loop position difference to the CVODES reference (proposed controller,
 paper experiments, 5 s): 2.9e-7 m with 1 step, 1.9e-8 m with 2, 4 or 8 (the reference's own floor),
-for both the poly and the ISO valve. No implicit scheme is needed: the pressure dynamics are mild
-(pneumatic spring ~150 rad/s, h lambda ~ 0.07), and the ISO square root at p -> p_s only makes an
-explicit step overshoot the supply pressure by ~(h k)^2 ~ 1 Pa. The stiff part is the end stops
-(eigenvalues down to ~ -7e3 1/s for M = 2.7 kg): h = 0.5 ms is at RK4's stability edge there, so a
-run that hits the stop may blow up; it is then a failure anyway (``y_absmax`` keeps the largest
-finite |y|, ``n_nonfinite`` counts the rest).
+for both the poly and the ISO valve. No implicit scheme is needed off the end stops: the pressure
+dynamics are mild (pneumatic spring ~150 rad/s, h lambda ~ 0.07), and the ISO square root at
+p -> p_s only makes an explicit step overshoot the supply pressure by ~(h k)^2 ~ 1 Pa. The stiff part
+is the end stops (fast eigenvalue (c + sqrt(c^2 - 4 k M)) / 2M: -5.3e3 1/s at M = 3.4 kg, -6.8e3 1/s
+at 2.72 kg): h = 0.5 ms leaves RK4's stability interval (h |lambda| <= 2.785) below M = 3.27 kg, and
+such a run blew up on the stop. So a sample that may touch a stop (|y| + |v| Ts + CONTACT_MARGIN >=
+y_stop) is integrated with ``contact_substeps`` = 8 steps instead (h = 0.125 ms, stable down to
+M ~ 1 kg) through a CasADi switch, which evaluates only the branch taken: a run that stays off the
+stops costs what it did.
+
+The simulated controller is the shipped one: the generated C is compiled as CasADi emits it (libm
+fmax/fmin, exactly as in generated/), with flags that do not change floating-point semantics.
+
+Simulator failure: every sample checks the plant state it starts from, and the step it is about to
+take, against :data:`SIM_FAIL_CRITERIA` (non-finite; a pressure < 0 or > FAIL_P_FACTOR p_s; a chamber
+volume V0 +/- S y <= 0, where the model is singular; |y| beyond y_stop + FAIL_Y_PENETRATION, which the
+stops' spring-damper makes physically impossible; |v| > FAIL_V_FACTOR v_max; a sub-step outside RK4's
+stability interval for the linearised mechanics, pneumatic spring plus the stop when near it), and
+the final state is checked too. The stability check covers the mechanical modes only (the valve
+flow's own stiffness, h lambda ~ 0.07 at Table I, has an unbounded derivative at p -> p_s for the ISO
+valve, so a Jacobian-based check would flag sound steps): a flow-driven blow-up is caught by its
+consequences (pressure range, non-finite). The accumulators count the failing samples
+(``n_sim_fail``), the first one (``k_sim_fail``, -1 if none) and which criteria it failed
+(``sim_fail_bits``); :meth:`FastRun.metrics` then reports every other metric as NaN: a broken run is
+never kept as data. Example: a truth plant whose chamber bottom V0 / S lies inside the stroke (the
+campaign's V0 and S spread allows 66 mm < y_stop = 74 mm) driven there: the pneumatic spring's
+1 / V stiffness grows without bound as V -> 0, CVODES stops with mxstep at V ~ 0.5 % V0 and RK4 steps
+across V = 0 into a negative volume; the run fails "RK4 step unstable" one sample before that.
 """
 
 from __future__ import annotations
@@ -30,8 +52,10 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import json
+import math
 import os
 import subprocess
+import sys
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -70,8 +94,35 @@ DIFF_NAMES = ("z0", "z1", "z2")  # Levant differentiator state (m, m/s, m/s^2)
 ACC_NAMES = (
     "u_last", "tv_u", "energy_u2", "n_sat", "n_phi_floor", "max_sigma", "max_sigma_after_tF",
     "max_sigma_after_tF_0.1", "ssq_after_tF", "n_after_tF", "sigma_tF", "xs_tF_norm", "p_min", "p_max",
-    "y_absmax", "n_nonfinite",
+    "y_absmax", "n_nonfinite", "n_sim_fail", "k_sim_fail", "sim_fail_bits",
 )
+
+# Simulator-failure criteria (bit, name), checked on the plant state at every sample (see the module
+# docstring). The limits are far outside anything a valid run reaches (1000-run campaigns, seed 0:
+# p within [1.0e5, 8.3e5] Pa, |v| <= 0.09 m/s, |y| <= 74.3 mm resting on a stop) and far inside what
+# a blown-up integration passes through, so the first failing sample dates the failure.
+SIM_FAIL_NONFINITE = 1 << 0   # p_N, p_P, v or y is NaN or +/-Inf
+SIM_FAIL_PRESSURE = 1 << 1    # p < 0 (the truth valves' outflow vanishes at 0) or p > FAIL_P_FACTOR p_s
+SIM_FAIL_VOLUME = 1 << 2      # V0 + S y <= 0 or V0 - S y <= 0: the model (1/V) is singular there
+SIM_FAIL_STROKE = 1 << 3      # |y| > y_stop + FAIL_Y_PENETRATION
+SIM_FAIL_VELOCITY = 1 << 4    # |v| > FAIL_V_FACTOR v_max
+SIM_FAIL_STIFF = 1 << 5       # h |lambda| > RK4_STABILITY for the step about to be taken
+SIM_FAIL_CRITERIA = ((SIM_FAIL_NONFINITE, "non-finite state"), (SIM_FAIL_PRESSURE, "pressure out of range"),
+                     (SIM_FAIL_VOLUME, "chamber volume <= 0"), (SIM_FAIL_STROKE, "far beyond the end stop"),
+                     (SIM_FAIL_VELOCITY, "absurd velocity"), (SIM_FAIL_STIFF, "RK4 step unstable"))
+# 20 p_s = 140 bar: compressing a chamber fed at <= 7 bar never gets there in a valid run (max 8.3 bar).
+FAIL_P_FACTOR = 20.0
+# The stop needs k_stop * 5 mm = 50 kN to be pushed 5 mm in; the actuator makes ~3.2 kN (S p_s), and
+# 1 m/s of a 47 kg carriage stores 24 J, i.e. 2.2 mm of stop spring.
+FAIL_Y_PENETRATION = 5e-3  # m
+# The valve's flow limits |v| to ~0.7 m/s at 10 V; 10 v_max needs 14 times that flow.
+FAIL_V_FACTOR = 10.0
+# Classical RK4's stability interval on the negative real axis (-2.785, 0]; the region reaches 2.83 on
+# the imaginary axis, so |h lambda| <= 2.785 is inside it for the damped and the oscillating modes.
+RK4_STABILITY = 2.785
+# A sample starting within |v| Ts + this of a stop may reach it: covers 0.5 a Ts^2 for |a| <= 2000 m/s^2
+# (S p_s / M + F_ext / M ~ 1.3e3 m/s^2 at the campaign's lightest 2.72 kg).
+CONTACT_MARGIN = 1e-3  # m
 
 
 def state_names() -> tuple[str, ...]:
@@ -97,7 +148,9 @@ class Config:
     position through the order-2 Levant differentiator, ``diff_substeps`` Euler steps per sample,
     noisy pressures; as ``harness.simulate.Sensors``) or ``"noisy"`` (the ideal measurements with
     additive noise on every channel and the position quantised: velocity and acceleration sensors).
-    ``decimation``: record every n-th sample.
+    ``decimation``: record every n-th sample. ``substeps``: RK4 steps per sample off the end stops;
+    ``contact_substeps`` (a multiple of it) near one (see the module docstring); equal values
+    disable the switch.
     """
 
     kind: str = "proposed"
@@ -107,6 +160,7 @@ class Config:
     decimation: int = 10
     substeps: int = 2
     diff_substeps: int = 20
+    contact_substeps: int = 8
 
     def __post_init__(self) -> None:
         if self.kind not in ("proposed", "ism"):
@@ -115,9 +169,12 @@ class Config:
             raise ValueError(f"Config.valve = {self.valve!r}: allowed values are ['poly', 'iso']")
         if self.sensors not in ("ideal", "levant", "noisy"):
             raise ValueError(f"Config.sensors = {self.sensors!r}: allowed values are ['ideal', 'levant', 'noisy']")
-        for name in ("n_samples", "decimation", "substeps", "diff_substeps"):
+        for name in ("n_samples", "decimation", "substeps", "diff_substeps", "contact_substeps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Config.{name} = {getattr(self, name)!r}: allowed range is [1, inf)")
+        if self.contact_substeps % self.substeps:
+            raise ValueError(f"Config.contact_substeps = {self.contact_substeps}: must be a multiple of substeps "
+                             f"= {self.substeps}")
         if self.n_samples % self.decimation:
             raise ValueError(f"Config.n_samples = {self.n_samples}: must be a multiple of decimation "
                              f"= {self.decimation}")
@@ -147,8 +204,11 @@ def default_inputs(params: Params, *, t_F: float = 2.0, ref_amp: float = 0.04, r
 
 
 def n_force(cfg: Config) -> int:
-    """Force values per sample: F_ext at the RK4 stage times t_k + j h / 2, j = 0 .. 2 substeps."""
-    return 2 * cfg.substeps + 1
+    """Force values per sample: F_ext at the finest RK4 stage times t_k + j h / 2, j = 0 .. 2 contact_substeps.
+
+    The coarse integrator uses every (contact_substeps / substeps)-th of them.
+    """
+    return 2 * cfg.contact_substeps + 1
 
 
 def c_param_names(cfg: Config) -> tuple[str, ...]:
@@ -193,23 +253,119 @@ def _sense(params: Params, cfg: Config, P: dict[str, ca.SX], x: ca.SX, zd: ca.SX
     return meas, ca.vertcat(z0, z1, z2)
 
 
-def _rk4(params: Params, cfg: Config, x: ca.SX, u: ca.SX, F: ca.SX, spread: dict[str, ca.SX]) -> ca.SX:
-    """Truth plant over one sample with u held: ``cfg.substeps`` classical RK4 steps.
+def _rk4(params: Params, valve: str, n_sub: int, x: ca.SX, u: ca.SX, F: list[ca.SX],
+         spread: dict[str, ca.SX], k1_first: ca.SX | None = None) -> ca.SX:
+    """Truth plant over one sample with u held: ``n_sub`` classical RK4 steps.
 
-    ``F[j]`` is F_ext at t_k + j h / 2 (the stage times).
+    ``F[j]`` is F_ext at t_k + j h / 2 (the stage times), j = 0 .. 2 n_sub; ``k1_first``: the rhs at
+    (x, F[0]) if already computed.
     """
-    h = params.controller.Ts / cfg.substeps
+    h = params.controller.Ts / n_sub
 
     def f(xx: ca.SX, Fj: ca.SX) -> ca.SX:
-        return truth_rhs(params, xx, u, Fj, cfg.valve, spread=spread)
+        return truth_rhs(params, xx, u, Fj, valve, spread=spread)
 
-    for i in range(cfg.substeps):
-        k1 = f(x, F[2 * i])
+    for i in range(n_sub):
+        k1 = k1_first if (i == 0 and k1_first is not None) else f(x, F[2 * i])
         k2 = f(x + 0.5 * h * k1, F[2 * i + 1])
         k3 = f(x + 0.5 * h * k2, F[2 * i + 1])
         k4 = f(x + h * k3, F[2 * i + 2])
         x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
+
+
+def _integrator(params: Params, cfg: Config, n_sub: int, cpn: tuple[str, ...]) -> ca.Function:
+    """``(x, k1, u, sin_F, cos_F, p) -> x_next``: ``n_sub`` RK4 steps, F_ext at the stages from the phasor at t_k.
+
+    ``k1``: the rhs at the sample (computed with the measurement, which shares most of it).
+    """
+    x, k1, u = ca.SX.sym("x", 4), ca.SX.sym("k1", 4), ca.SX.sym("u")
+    sF, cF = ca.SX.sym("sin_F"), ca.SX.sym("cos_F")
+    p = ca.SX.sym("p", len(cpn))
+    P = {n: p[i] for i, n in enumerate(cpn)}
+    stride = cfg.contact_substeps // n_sub  # why: the force parameters are on the finest stage grid
+    F = [P["F_amp"] * sF] + [P["F_amp"] * (sF * P[f"F_tau_c{j}"] + cF * P[f"F_tau_s{j}"])
+                             for j in range(stride, n_force(cfg), stride)]
+    x_next = _rk4(params, cfg.valve, n_sub, x, u, F, {n: P[n] for n in SPREAD_NAMES}, k1_first=k1)
+    # cse: the RK4 stages share subexpressions (e.g. the force at t + h/2) that SX does not merge itself.
+    return ca.Function(f"fastsim_rk4_{n_sub}", [x, k1, u, sF, cF, p], [x_next], {"cse": True})
+
+
+def _near_stop(params: Params, x: ca.SX) -> ca.SX:
+    """True if the sample starting at ``x`` may reach an end stop (see :data:`CONTACT_MARGIN`)."""
+    Ts = params.controller.Ts
+    return ca.fabs(x[3]) + ca.fabs(x[2]) * Ts + CONTACT_MARGIN >= params.plant.y_stop
+
+
+def _sim_fail_bits(params: Params, P: dict[str, ca.SX], x: ca.SX, h: ca.SX | float | None = None,
+                   near: ca.SX | float = 0.0) -> ca.SX:
+    """Sum of the :data:`SIM_FAIL_CRITERIA` bits that plant state ``x`` fails (0: none).
+
+    ``h``: the RK4 sub-step about to be taken from ``x`` (None: no step, e.g. the final state);
+    ``near``: whether the end stop's stiffness is part of that step.
+    """
+    pl, dom = params.plant, params.domain
+    p_N, p_P, v, y = x[0], x[1], x[2], x[3]
+    # fabs(x) <= DBL_MAX is false for NaN and +/-Inf (CasADi folds x == x, not this); every test
+    # below is written "not (within range)" so that a NaN also fails it.
+    finite = ca.SX(1)
+    for i in range(4):
+        finite = ca.logic_and(finite, ca.fabs(x[i]) <= sys.float_info.max)
+    p_hi = FAIL_P_FACTOR * params.valve.p_s
+    p_ok = ca.logic_and(ca.logic_and(p_N >= 0, p_N <= p_hi), ca.logic_and(p_P >= 0, p_P <= p_hi))
+    V_P, V_N = P["V0"] + P["S"] * y, P["V0"] - P["S"] * y
+    V_ok = ca.logic_and(V_P > 0, V_N > 0)
+    y_ok = ca.fabs(y) <= pl.y_stop + FAIL_Y_PENETRATION
+    v_ok = ca.fabs(v) <= FAIL_V_FACTOR * dom.v_max
+    flags = [(ca.logic_not(finite), SIM_FAIL_NONFINITE),
+             (ca.logic_and(finite, ca.logic_not(p_ok)), SIM_FAIL_PRESSURE),
+             (ca.logic_and(finite, ca.logic_not(V_ok)), SIM_FAIL_VOLUME),
+             (ca.logic_and(finite, ca.logic_not(y_ok)), SIM_FAIL_STROKE),
+             (ca.logic_and(finite, ca.logic_not(v_ok)), SIM_FAIL_VELOCITY)]
+    if h is not None:
+        # Linearised mechanics M s^2 + c s + K: K = pneumatic spring k S^2 (p_P / V_P + p_N / V_N) plus
+        # the stop's k_stop near it, c = b_v (+ c_stop). Every mode lies in |h lambda| <= RK4_STABILITY,
+        # i.e. |lambda| <= L = RK4_STABILITY / h, iff: complex roots, |lambda|^2 = K / M <= L^2; real
+        # roots, both in [-L, 0]: the vertex -c / 2M >= -L and the polynomial at s = -L is >= 0.
+        # (No sqrt, no fmax: each would be a libm call per sample.)
+        M, S = P["M"], P["S"]
+        Vp = ca.if_else(V_P > 0, V_P, 1.0)  # why: both if_else branches are evaluated; avoid p / 0
+        Vn = ca.if_else(V_N > 0, V_N, 1.0)
+        K = pl.k * S * S * (p_P / Vp + p_N / Vn) + ca.if_else(near, pl.k_stop, 0.0)
+        c = P["b_v"] + ca.if_else(near, pl.c_stop, 0.0)
+        L = RK4_STABILITY / h
+        stiff_ok = ca.logic_and(ca.logic_and(K <= M * L * L, c <= 2.0 * M * L), M * L * L - c * L + K >= 0)
+        flags.append((ca.logic_and(ca.logic_and(finite, ca.logic_and(p_ok, V_ok)), ca.logic_not(stiff_ok)),
+                      SIM_FAIL_STIFF))
+    return _bits(flags)
+
+
+def _bits(flags: list[tuple[ca.SX, int]]) -> ca.SX:
+    total = ca.SX(0)
+    for cond, bit in flags:
+        total = total + ca.if_else(cond, float(bit), 0.0)
+    return total
+
+
+def _update_sim_fail(A: dict[str, ca.SX], bits: ca.SX, k: ca.SX, x: ca.SX) -> dict[str, ca.SX]:
+    """The failure accumulators after checking sample ``k`` (state ``x``, failed criteria ``bits``)."""
+    failed = bits > 0
+    first = ca.logic_and(failed, A["k_sim_fail"] < 0)
+    finite = ca.SX(1)
+    for i in range(4):
+        finite = ca.logic_and(finite, ca.fabs(x[i]) <= sys.float_info.max)
+    return {
+        "n_nonfinite": A["n_nonfinite"] + ca.if_else(finite, 0.0, 1.0),
+        "n_sim_fail": A["n_sim_fail"] + ca.if_else(failed, 1.0, 0.0),
+        "k_sim_fail": ca.if_else(first, k, A["k_sim_fail"]),
+        "sim_fail_bits": ca.if_else(first, bits, A["sim_fail_bits"]),
+    }
+
+
+def describe_sim_fail(bits: float) -> str:
+    """The names of the :data:`SIM_FAIL_CRITERIA` in ``bits`` (as accumulated in ``sim_fail_bits``)."""
+    b = int(bits) if math.isfinite(bits) else 0
+    return ", ".join(name for bit, name in SIM_FAIL_CRITERIA if b & bit) or "none"
 
 
 def _status_bit(status: ca.SX, bit: int) -> ca.SX:
@@ -256,17 +412,20 @@ def build(params: Params, cfg: Config) -> Functions:
     a_r, om_r = P["ref_amp"], P["ref_omega"]
     ref = ca.vertcat(P["ref_offset"] + a_r * sR, a_r * om_r * cR, -a_r * om_r**2 * sR, -a_r * om_r**3 * cR)
     assert ref.numel() == nr
-    F = [P["F_amp"] * sF] + [P["F_amp"] * (sF * P[f"F_tau_c{j}"] + cF * P[f"F_tau_s{j}"])
-                             for j in range(1, n_force(cfg))]
+    F0 = P["F_amp"] * sF
     phasors_next = [sR * P["ref_rot_c"] + cR * P["ref_rot_s"], cR * P["ref_rot_c"] - sR * P["ref_rot_s"],
                     sF * P["F_rot_c"] + cF * P["F_rot_s"], cF * P["F_rot_c"] - sF * P["F_rot_s"]]
 
-    meas, zd_next = _sense(params, cfg, P, x, zd, noise, F[0], spread)
+    meas, zd_next = _sense(params, cfg, P, x, zd, noise, F0, spread)
     assert meas.numel() == nm
     u, c_next, diag = ctrl.step(c, meas, ref)
-    x_next = _rk4(params, cfg, x, u, F, spread)
+    # The first RK4 stage is evaluated here: with ideal/noisy sensors it shares dv/dt with the measurement.
+    k1 = truth_rhs(params, x, u, F0, cfg.valve, spread=spread)
+    near = _near_stop(params, x)  # why also without the switch: the stability check includes the stop
+    h = ca.if_else(near, Ts / cfg.contact_substeps, Ts / cfg.substeps)
+    fail_bits = _sim_fail_bits(params, P, x, h, near)
 
-    # Metrics as harness.simulate.metrics, accumulated at every sample.
+    # Metrics as harness.simulate.metrics, accumulated at every sample from the state the sample starts at.
     status = diag[control_law.DIAG_NAMES.index("status")]
     sigma = x[3] - ref[0]
     asig = ca.fabs(sigma)
@@ -276,9 +435,6 @@ def build(params: Params, cfg: Config) -> Functions:
     k_tf = ca.fmin(ca.floor(tF / Ts + 0.5), cfg.n_samples - 1)
     at_tf = k == k_tf
     xs_norm = ca.norm_2(diag[0:3])
-    finite = ca.SX(1)
-    for i in range(4):
-        finite = ca.logic_and(finite, ca.fabs(x_next[i]) <= 1.7e308)  # false for NaN and inf
     acc = {
         "u_last": u,
         "tv_u": A["tv_u"] + ca.if_else(k > 0, ca.fabs(u - A["u_last"]), 0.0),
@@ -295,14 +451,30 @@ def build(params: Params, cfg: Config) -> Functions:
         "xs_tF_norm": ca.if_else(at_tf, xs_norm, A["xs_tF_norm"]),
         "p_min": ca.fmin(A["p_min"], ca.fmin(x[0], x[1])),
         "p_max": ca.fmax(A["p_max"], ca.fmax(x[0], x[1])),
-        # why not fmax: keep the largest *finite* |y|, so a run that blows up after hitting the stop says so
-        "y_absmax": ca.if_else(ca.fabs(x_next[3]) > A["y_absmax"], ca.fabs(x_next[3]), A["y_absmax"]),
-        "n_nonfinite": A["n_nonfinite"] + ca.if_else(finite, 0.0, 1.0),
+        # why not fmax: a libm call, and if_else keeps the largest *finite* |y| (NaN compares false)
+        "y_absmax": ca.if_else(ca.fabs(x[3]) > A["y_absmax"], ca.fabs(x[3]), A["y_absmax"]),
+        **_update_sim_fail(A, fail_bits, k, x),
     }
-    X_next = ca.vertcat(x_next, c_next, zd_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
+    rest_next = ca.vertcat(c_next, zd_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
     rec = ca.vertcat(t, x, u, meas, ref, diag)
-    # cse: the RK4 stages share subexpressions (e.g. the force at t + h/2) that SX does not merge itself.
-    step = ca.Function("fastsim_step", [X, p, w], [X_next, rec], ["X", "p", "w"], ["X_next", "rec"], {"cse": True})
+    # Everything but the plant integration is one SX function (cse: one evaluation of shared terms).
+    pre = ca.Function("fastsim_pre", [X, p, w], [u, k1, near, rest_next, rec], {"cse": True})
+
+    # The plant step: the contact integrator only on samples that may reach a stop. A CasADi switch
+    # (not if_else on SX, which evaluates both branches) so that the off-stop samples do not pay for it.
+    coarse = _integrator(params, cfg, cfg.substeps, cpn)
+    if cfg.contact_substeps != cfg.substeps:
+        integrate = ca.Function.if_else("fastsim_integrate", _integrator(params, cfg, cfg.contact_substeps, cpn),
+                                        coarse)
+    Xm, pmx, wm = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw)
+    u_m, k1_m, near_m, rest_m, rec_m = pre(Xm, pmx, wm)
+    phasor = [Xm[names.index(n)] for n in ("sin_F", "cos_F")]
+    if cfg.contact_substeps != cfg.substeps:
+        x_next = integrate(near_m, Xm[0:4], k1_m, u_m, *phasor, pmx)
+    else:
+        x_next = coarse(Xm[0:4], k1_m, u_m, *phasor, pmx)
+    step = ca.Function("fastsim_step", [Xm, pmx, wm], [ca.vertcat(x_next, rest_m), rec_m], ["X", "p", "w"],
+                       ["X_next", "rec"])
 
     # Decimation block: D samples, keep the final state and the first sample's record.
     D = cfg.decimation
@@ -312,7 +484,16 @@ def build(params: Params, cfg: Config) -> Functions:
     block = ca.Function("fastsim_block", [Xb, pb, wb], [Xs[:, D - 1], recs[:, 0]])
     outer = block.mapaccum("fastsim_outer", cfg.n_samples // D)
 
-    # Whole run: first measurement -> controller init -> chained samples.
+    # The final state (after the last sample) is checked as well; no step is taken from it.
+    Xf = ca.SX.sym("X", nx)
+    Af = {n: Xf[ia[n]] for n in ACC_NAMES}
+    upd = _update_sim_fail(Af, _sim_fail_bits(params, P, Xf[0:4]), Xf[names.index("k")], Xf[0:4])
+    Xf_out = ca.SX(Xf)
+    for n, v in upd.items():
+        Xf_out[ia[n]] = v
+    finish = ca.Function("fastsim_finish", [Xf, p], [Xf_out])
+
+    # Whole run: first measurement -> controller init -> chained samples -> final check.
     pm = ca.MX.sym("p", p.numel())
     W = ca.MX.sym("W", nw, cfg.n_samples)
     x0s, w0 = ca.SX.sym("x0", 4), ca.SX.sym("w0", nw)
@@ -324,16 +505,13 @@ def build(params: Params, cfg: Config) -> Functions:
     ref0 = ca.vertcat(pm[cpn.index("ref_offset")], a0 * om0, 0, -a0 * om0**3)  # the reference at t = 0
     c0 = ctrl.init(pm[cpn.index("t_F")], meas0, ref0)[0]
     acc0 = {n: 0.0 for n in ACC_NAMES}
-    acc0.update(p_min=np.inf, p_max=-np.inf)
+    acc0.update(p_min=np.inf, p_max=-np.inf, k_sim_fail=-1.0)
     X0 = ca.vertcat(x0, c0, ca.vertcat(x0[3], 0, 0), 0, 0, 1, 0, 1, *[acc0[n] for n in ACC_NAMES])
     Xall, REC = outer(X0, pm, W)
-    run = ca.Function("fastsim_run", [pm, W], [Xall[:, -1], REC], ["p", "W"], ["X_final", "rec"])
-    return Functions(step=step, run=run, n_state=nx, n_rec=rec.numel())
+    run = ca.Function("fastsim_run", [pm, W], [finish(Xall[:, -1], pm), REC], ["p", "W"], ["X_final", "rec"])
+    return Functions(step=step, run=run, n_state=nx, n_rec=int(rec.numel()))
 
 
-# libm's fmax/fmin are out-of-line calls (~280 per sample) and drop NaN; these inline and propagate it.
-_FMAX_FMIN_PATCH = (("return fmax(x, y);", "return (x > y || x != x) ? x : y;"),
-                    ("return fmin(x, y);", "return (x < y || x != x) ? x : y;"))
 # -fno-semantic-interposition lets gcc inline the generated helpers (casadi_sq, ...) in a -fPIC library;
 # -fno-math-errno inlines sqrt (NaN semantics unchanged). No -march=native: a shared cache may serve other CPUs.
 DEFAULT_FLAGS = ("-O3", "-fno-semantic-interposition", "-fno-math-errno")
@@ -367,10 +545,6 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
         cg.add(fns.run)
         cg.generate(tmp + os.sep)
         src = Path(tmp, "fastsim_run.c").read_text()
-    for old, new in _FMAX_FMIN_PATCH:
-        if old not in src:
-            raise RuntimeError(f"generated code changed: {old!r} not found; update _FMAX_FMIN_PATCH")
-        src = src.replace(old, new)
     src = f"/* harness.fastsim {json.dumps(asdict(cfg))} */\n" + src
     key = hashlib.sha256((src + "\n" + cc + " " + " ".join(flags)).encode()).hexdigest()[:16]
     out = Path(cache_dir) / key
@@ -418,11 +592,26 @@ class FastRun:
     def y(self) -> np.ndarray:
         return self.r("y")
 
+    @property
+    def sim_failed(self) -> bool:
+        """True if a sample failed a :data:`SIM_FAIL_CRITERIA` check: the run's figures are not data."""
+        return self.acc("n_sim_fail") > 0
+
     def metrics(self) -> dict[str, float]:
-        """The figures of ``harness.simulate.metrics``, from the every-sample accumulators."""
+        """The figures of ``harness.simulate.metrics``, from the every-sample accumulators.
+
+        Returns
+        -------
+        dict
+            ``sigma_tF`` ... ``time_phi_floor`` (NaN for all of them when the simulator failed: a
+            blown-up integration is never kept as a result), and the failure record: ``sim_failure``
+            (1.0 or 0.0), ``n_sim_fail`` (failing samples), ``t_sim_fail`` (time of the first one [s],
+            NaN if none), ``sim_fail_bits`` (criteria it failed, see :func:`describe_sim_fail`) and
+            ``n_nonfinite`` (samples with a non-finite plant state).
+        """
         n_after = self.acc("n_after_tF")
         nan = float("nan")
-        return {
+        m = {
             "sigma_tF": self.acc("sigma_tF"),
             "xs_tF_norm": self.acc("xs_tF_norm"),
             "max_sigma_after_tF": self.acc("max_sigma_after_tF") if n_after > 0 else nan,
@@ -436,8 +625,17 @@ class FastRun:
             "max_sigma": self.acc("max_sigma"),
             "y_absmax": self.acc("y_absmax"),
             "time_phi_floor": self.acc("n_phi_floor") * self.Ts,
-            "n_nonfinite": self.acc("n_nonfinite"),
         }
+        failed = self.sim_failed
+        if failed:
+            # why: libm fmax/fmin drop NaN, so after a blow-up the accumulators hold finite but meaningless
+            # values (e.g. the largest |y| before the state went NaN); none of them describes the controller.
+            m = dict.fromkeys(m, nan)
+        k_fail = self.acc("k_sim_fail")
+        m.update(sim_failure=1.0 if failed else 0.0, n_sim_fail=self.acc("n_sim_fail"),
+                 t_sim_fail=k_fail * self.Ts if k_fail >= 0 else nan, sim_fail_bits=self.acc("sim_fail_bits"),
+                 n_nonfinite=self.acc("n_nonfinite"))
+        return m
 
 
 class FastSim:
@@ -539,7 +737,7 @@ class FastSim:
         P.update(ref_rot_c=np.cos(P["ref_omega"] * Ts), ref_rot_s=np.sin(P["ref_omega"] * Ts),
                  F_rot_c=np.cos(P["F_omega"] * Ts), F_rot_s=np.sin(P["F_omega"] * Ts))
         for j in range(1, n_force(cfg)):
-            tau = j * Ts / cfg.substeps / 2.0
+            tau = j * Ts / cfg.contact_substeps / 2.0  # the finest stage grid (see n_force)
             P[f"F_tau_c{j}"], P[f"F_tau_s{j}"] = np.cos(P["F_omega"] * tau), np.sin(P["F_omega"] * tau)
         return np.array([P[k] for k in c_param_names(cfg)]), noise
 

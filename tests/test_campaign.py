@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -83,3 +84,62 @@ def test_other_config_refuses_the_same_folder(serial) -> None:
     out, _ = serial
     with pytest.raises(ValueError, match="another --out"):
         campaign.execute(campaign.CampaignConfig(seed=1, duration=DURATION), N, out, workers=0, progress=False)
+
+
+def _metrics(**kw: float) -> dict[str, float]:
+    m = {"sim_failure": 0.0, "n_sim_fail": 0.0, "t_sim_fail": float("nan"), "sim_fail_bits": 0.0, "n_nonfinite": 0.0,
+         "y_absmax": 0.04, "energy_u2": 1.0, "total_variation_u": 100.0, "max_sigma_after_tF": 1e-3}
+    m.update(kw)
+    return m
+
+
+def test_classify_puts_simulator_failure_first() -> None:
+    y_max = 0.072
+    assert campaign.classify(_metrics(), y_max) == ""
+    assert campaign.classify(_metrics(y_absmax=0.08), y_max).startswith("beyond stroke")
+    # The documented blow-up (seed 0, run 569): |y| 3.8e139 m was counted as beyond stroke.
+    blown = _metrics(sim_failure=1.0, n_sim_fail=4835.0, t_sim_fail=5.166, sim_fail_bits=32.0, n_nonfinite=4829.0,
+                     y_absmax=3.8e139)
+    reason = campaign.classify(blown, y_max)
+    assert reason.startswith("simulator failure:") and "RK4 step unstable" in reason and "5.166" in reason
+    assert campaign.classify(_metrics(energy_u2=float("nan")), y_max).startswith("non-finite controller output")
+
+
+def test_blown_up_run_is_a_simulator_failure(serial, monkeypatch) -> None:
+    """Runs whose spread makes the integration blow up (1 g carriage: h |lambda| >> 2.785; a valve
+    1e4 times the fit) reach |y| ~ 1e90 m; the campaign counts them as simulator failures with NaN
+    metrics, not beyond stroke."""
+    out, _ = serial
+    lib, p0, params = campaign.prepare(CFG, out)
+    real = campaign.draw
+
+    def broken(cfg, index, params_):  # noqa: ANN001, ANN202
+        spec = real(cfg, index, params_)
+        spread = dict(spec.spread)
+        if index == 1:
+            spread["M"] = 1e-3
+        if index == 2:
+            spread["psi_scale"] = 1e4
+        return dataclasses.replace(spec, spread=spread)
+
+    monkeypatch.setattr(campaign, "draw", broken)
+    rows = campaign.run_batch(lib, dataclasses.asdict(CFG), [0, 1, 2], p0, params)
+    assert not rows[0]["reason"].startswith("simulator failure")
+    for r in rows[1:]:
+        assert r["failed"] and r["reason"].startswith("simulator failure:"), r["reason"]
+        assert r["n_sim_fail"] >= 1 and np.isfinite(r["t_sim_fail"])
+        for col in ("y_absmax", "max_sigma_after_tF", "energy_u2", "p_min"):
+            assert math.isnan(r[col]), col
+    text = campaign.summary_markdown(rows, CFG)
+    assert "| simulator failure | 2 |" in text and "| beyond stroke | 0 |" in text
+    assert "#1:" in text and "#2:" in text
+
+
+def test_summary_lists_every_failure_category(serial) -> None:
+    _, rows = serial
+    text = campaign.summary_markdown(rows, CFG)
+    counts = campaign.failure_counts(rows)
+    assert list(counts) == list(campaign.FAILURES)
+    for k in campaign.FAILURES:
+        assert f"| {k} | {counts[k]} |" in text  # listed even when 0
+    assert all(r["n_sim_fail"] == 0 for r in rows)
