@@ -91,7 +91,8 @@ def variables(params: Params) -> list[Variable]:
     g = params.guard
     p_start = repr(0.5 * (g.p_lo + g.p_hi))
     out = [Variable(n, VR_MEAS + i, "Real", "input", "continuous", u, p_start if u == "Pa" else "0.0",
-                    description=f"measurement {n}")
+                    description=f"measurement {n}" + ("" if i in control_law.measured_fields(params)
+                                                         else " (not read: the step estimates it)"))
            for i, (n, u) in enumerate(zip(control_law.MEAS_NAMES, control_law.MEAS_UNITS, strict=True))]
     out += [Variable(n, VR_REF + i, "Real", "input", "continuous", u, "0.0", description=f"reference {n}")
             for i, (n, u) in enumerate(zip(control_law.REF_NAMES, control_law.REF_UNITS, strict=True))]

@@ -272,7 +272,9 @@ def _render_controller(params: Params, target: Target, digest: str,
         "SZ_IW_NOTE": "unused, C99 has no empty arrays" if max(i_info.sz_iw, s_info.sz_iw) == 0 else "scratch",
         "X_DEFINES": x_defines,
         "X_DOC": x_doc,
-        "MEAS_FIELDS": _field_lines(cl.MEAS_NAMES, cl.MEAS_UNITS),
+        "MEAS_FIELDS": _field_lines(cl.MEAS_NAMES, tuple(
+            u if i in cl.measured_fields(params) else f"{u}; not read: the {params.estimator.kind} estimator gives it"
+            for i, u in enumerate(cl.MEAS_UNITS))),
         "REF_FIELDS": _field_lines(cl.REF_NAMES, cl.REF_UNITS),
         "OUT_FIELDS": out_fields,
         "NMEAS": str(len(cl.MEAS_NAMES)),

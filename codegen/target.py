@@ -336,11 +336,9 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
               "(the analysis raises otherwise).",
               "- Frames of library functions are summed over every stack-reserving instruction of the "
               "function (an upper bound when a function has several prologue paths).",
-              "- Float time counter: the state's time x[T] advances by Ts = 1 ms in float; the accumulated "
-              "rounding is 3.7e-5 s at 2 s and 4.1e-4 s at 10 s (= t_F_max; the nominal-phase test "
-              "`t < t_F - Ts/2` has 5e-4 s of margin), and the counter stops advancing at 32768 s (~9 h), so "
-              "`STATUS_TIME_CLAMP` (1e6 s) is never reached in float. Harmless after t_F (the delta term is off), "
-              "but a float production build should count samples in an integer.",
+              "- Sample counter: the state counts samples (x[K], x[N_F]) in integer values, exact in float "
+              "below 2^24; it stops at K_CLAMP = 2^23 samples (2.3 h at 1 ms), so the t_F switch `k < N_F` "
+              "is exact in both builds (the earlier floating time drifted 0.41 ms over 10 s in float).",
               "- Exception entry (8 words, 26 with lazy FPU state stacking) and interrupt nesting are "
               "not included; add them for the task's stack budget.",
               "- The figures are for the objects; a linked firmware adds the newlib/libgcc callees' code "
