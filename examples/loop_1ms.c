@@ -17,7 +17,9 @@
 #include "ism3.h"
 #include "pt3sm.h"
 
-/* Canned snapshots 100 ms apart: p_N [Pa], p_P [Pa], v [m/s], y [m], a [m/s^2]. */
+/* Canned snapshots 100 ms apart: p_N [Pa], p_P [Pa], v [m/s], y [m], a [m/s^2]. With an estimator
+ * in the step (the default, [estimator] kind = "eso"), only p_N, p_P and y are read: the bench has
+ * no velocity or acceleration sensor, and the header's meas struct marks the unread fields. */
 static const double CANNED[][5] = {
     {4.0e5, 4.0e5, 0.00, 0.000, 0.0},
     {4.6e5, 3.4e5, 0.05, 0.002, 2.0},
