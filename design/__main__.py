@@ -16,6 +16,8 @@ from design.cli import Parser
 def _parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m design", description=__doc__)
     p.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
+    p.add_argument("--profile", default=None, metavar="NAME",
+                   help="apply [profile.NAME] of the parameter file (e.g. paper, accelerometer); default: none")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
     v = sub.add_parser("verify", help="print the relative-degree certificate")
     v.add_argument("--json", action="store_true", help="print one JSON object")
@@ -42,7 +44,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.cmd == "delta0":
         from design import nominal
 
-        p = params_mod.load(args.params, require_fit=False)
+        p = params_mod.load(args.params, require_fit=False, profile=args.profile)
         c = nominal.chain(3, np.diag(p.controller.Q_diag))
         d0 = nominal.delta0(c, args.tf, np.array(args.x0))
         if args.json:
@@ -54,7 +56,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.cmd == "fit":
         from design import valve
 
-        p = params_mod.load(args.params, require_fit=False)
+        p = params_mod.load(args.params, require_fit=False, profile=args.profile)
         result = valve.fit(p)
         valve.write_fit(args.params, result.fit)
         valve.plot_fit(result, args.plot)
@@ -63,7 +65,7 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     from design import certificate
 
-    cert = certificate.certify(params_mod.load(args.params))
+    cert = certificate.certify(params_mod.load(args.params, profile=args.profile))
     if args.json:
         print(json.dumps(cert.as_json()))
     else:

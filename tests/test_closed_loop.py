@@ -77,11 +77,23 @@ def test_mismatched_plant_tracks() -> None:
     assert metrics(r, TS)["max_sigma_after_tF_0.1"] < SIGMA_AFTER_BOUND
 
 
-def test_noisy_sensors_run_bounded() -> None:
-    s = Sensors(ideal=False, y_noise=1e-6, y_quant=1e-6, p_noise=100.0, L=3000.0)
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=1.0, reference=SINE, force=NO_FORCE,
+def test_bench_sensors_track() -> None:
+    # The shipped default on the bench's own sensors (issue 11): y with 0.5 um noise quantised to 1 um,
+    # pressures with 500 Pa noise, no velocity or acceleration sensor (NaN fields): the step's ESO
+    # estimates v and a from y and the pressures.
+    assert P.estimator.kind == "eso"
+    s = Sensors.bench(P, seed=0)
+    assert s.kind == "bench" and s.y_noise > 0 and s.p_noise > 0
+    t_F = 1.0
+    r = simulate(P, SymbolicController(P, "proposed"), t_F=t_F, duration=1.5, reference=SINE, force=PAPER_FORCE,
                  sensors=s)
+    assert np.all(np.isnan(r.meas[:, 2])) and np.all(np.isnan(r.meas[:, 4]))  # really no v, a sensor
     assert np.all(np.isfinite(r.u)) and np.abs(r.u).max() <= P.domain.u_max
+    assert not np.any(r.d("status").astype(int) & control_law.FAULT_MASK)  # unread NaN fields are no fault
+    # Issue 11's target (harness/experiments.py, targets()): bench sensors, matched plant, max abs(sigma)
+    # after t_F + 0.1 s <= 0.1 mm. About 3 um was measured on a 4 s run; on this 1.5 s run, 2.7 / 3.0 /
+    # 3.2 um for seeds 0 / 1 / 2 (abs(sigma(t_F)) about 2 um): 0.1 mm leaves a wide margin.
+    assert metrics(r, TS)["max_sigma_after_tF_0.1"] < 0.1e-3
 
 
 def test_bad_arguments() -> None:
@@ -90,4 +102,11 @@ def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="t_F"):
         simulate(P, SymbolicController(P), t_F=0.0, duration=1.0)
     with pytest.raises(ValueError, match="y_noise"):
-        Sensors(ideal=False, y_noise=-1.0)
+        Sensors(kind="bench", y_noise=-1.0)
+    with pytest.raises(ValueError, match="kind"):
+        Sensors(kind="levant")
+    # The bench has no v or a sensor: a configuration that reads them (estimator "measured") cannot run on it.
+    accel = params.load(profile="accelerometer")
+    assert accel.estimator.kind == "measured"
+    with pytest.raises(ValueError, match="measured"):
+        simulate(accel, ConstantVoltage(0.0), t_F=1.0, duration=0.1, sensors=Sensors.bench(accel))

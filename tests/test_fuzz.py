@@ -5,11 +5,14 @@ sequences with bad samples between good ones); a small C driver replays each
 batch through ``pt3sm_step``/``ism3_step``, built twice: normally and with
 AddressSanitizer + UndefinedBehaviorSanitizer (any report aborts the driver).
 The oracle for the status bits is written here from the parameter file's
-[guard] limits, independently of the code under test.
+[guard] limits, independently of the code under test, for the fields the configuration
+reads (``control_law.measured_fields``): the shipped default estimates v and a (ESO on
+y and the pressures), so it reads p_N, p_P, y only, and bad v or a must not raise a fault.
 """
 
 from __future__ import annotations
 
+import math
 import shutil
 import subprocess
 from pathlib import Path
@@ -29,6 +32,8 @@ G = P.guard
 NX = len(cl.STATE_NAMES)
 _I = {n: i for i, n in enumerate(cl.STATE_NAMES)}
 HELD = [_I["s_mem"], _I["v1"], _I["z_prev"], _I["y_ref_prev"]]
+EST = slice(_I["y_hat"], _I["dw_hat"] + 1)  # the estimator's prior: coasts on the kinematic chain in a fallback
+READ = cl.measured_fields(P)  # indices into MEAS_NAMES the configured step reads
 U_PREV, MODE = _I["u_prev"], _I["mode"]
 BATCH = 1000  # records per hypothesis example
 EXAMPLES = 110  # x BATCH >= 100,000 inputs per build
@@ -64,16 +69,17 @@ def replay(exe: Path, records: np.ndarray) -> np.ndarray:
 
 
 def expected_faults(meas: np.ndarray, ref: np.ndarray) -> int:
-    """Fault bits the guard must raise for one sample (from the [guard] table)."""
+    """Fault bits the guard must raise for one sample (from the [guard] table, on the fields the step reads)."""
     bits = 0
-    if not np.all(np.isfinite(meas)):
+    read = {name: meas[cl.MEAS_NAMES.index(name)] for name in cl.MEAS_NAMES if cl.MEAS_NAMES.index(name) in READ}
+    if not all(np.isfinite(v) for v in read.values()):
         bits |= cl.STATUS_MEAS_NONFINITE
     else:
-        if not (G.p_lo <= meas[0] <= G.p_hi and G.p_lo <= meas[1] <= G.p_hi):
+        if not (G.p_lo <= read["p_N"] <= G.p_hi and G.p_lo <= read["p_P"] <= G.p_hi):
             bits |= cl.STATUS_PRESSURE_BAND
-        if not abs(meas[3]) <= G.y_abs:
+        if not abs(read["y"]) <= G.y_abs:
             bits |= cl.STATUS_STROKE
-        if not (abs(meas[2]) <= G.v_abs and abs(meas[4]) <= G.a_abs):
+        if "v" in read and not (abs(read["v"]) <= G.v_abs and abs(read["a"]) <= G.a_abs):
             bits |= cl.STATUS_MEAS_RANGE
     lim = (G.y_ref_abs, G.dy_ref_abs, G.ddy_ref_abs, G.dddy_ref_abs)
     if not all(abs(r) <= m for r, m in zip(ref, lim, strict=True)):
@@ -81,6 +87,15 @@ def expected_faults(meas: np.ndarray, ref: np.ndarray) -> int:
     if bits:
         bits |= cl.STATUS_FALLBACK
     return bits
+
+
+def chain_transition(Ts: float) -> np.ndarray:
+    """The estimator chain [y, v, a, w, dw] over one sample without input: Ad[i, j] = Ts^(j-i) / (j-i)!."""
+    n = EST.stop - EST.start
+    return np.array([[Ts ** (j - i) / math.factorial(j - i) if j >= i else 0.0 for j in range(n)] for i in range(n)])
+
+
+AD = chain_transition(P.controller.Ts)
 
 
 def good_sample(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -147,6 +162,9 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
             assert u[k] == 0.0
             prev = x[k - 1]
             np.testing.assert_array_equal(x[k, HELD], prev[HELD])  # observer and y_ref held
+            if P.estimator.kind != "measured":  # the estimator coasts: kinematic prediction, no correction
+                np.testing.assert_allclose(x[k, EST], AD @ prev[EST], rtol=1e-12,
+                                           atol=1e-12 * float(np.abs(AD) @ np.abs(prev[EST]) @ np.ones(5)))
             assert x[k, U_PREV] == 0.0
             assert x[k, MODE] == (0.0 if ism else 2.0)  # the proposed law resumes in recovery
         assert x[k, 0] <= cl.K_CLAMP and x[k, 0] == np.floor(x[k, 0])  # an integer count
@@ -166,3 +184,32 @@ def test_time_counter_clamps(driver: Path) -> None:
     t = out[:, 2]
     assert t[-1] == cl.K_CLAMP
     assert int(out[-1, 1]) & cl.STATUS_TIME_CLAMP
+
+
+def test_default_reads_pressures_and_position_only() -> None:
+    # The shipped default: no velocity or acceleration sensor on the bench, v and a are estimated.
+    assert P.estimator.kind == "eso"
+    assert READ == tuple(cl.MEAS_NAMES.index(n) for n in ("p_N", "p_P", "y"))
+
+
+def test_unread_fields_raise_no_fault(driver: Path) -> None:
+    # Good p_N, p_P, y with NaN, Inf, huge or denormal v and a: the default config does not read them,
+    # so no fault bit, no fallback, a finite u, and the very same output as with v = a = 0 (bit for bit).
+    rng = np.random.default_rng(9)
+    junk = [np.nan, np.inf, -np.inf, 1e300, -1.7976931348623157e308, 5e-324, 6.0, -3000.0]
+    for ism in (0, 1):
+        rec = np.zeros((200, 11))
+        for k in range(200):
+            meas, ref = good_sample(rng)
+            rec[k] = [10 * ism + (0 if k == 0 else 1), 1.0, *meas, *ref]
+        clean = rec.copy()
+        clean[:, 2 + cl.MEAS_NAMES.index("v")] = clean[:, 2 + cl.MEAS_NAMES.index("a")] = 0.0
+        rec[:, 2 + cl.MEAS_NAMES.index("v")] = [junk[k % len(junk)] for k in range(200)]
+        rec[:, 2 + cl.MEAS_NAMES.index("a")] = [junk[(3 * k + 1) % len(junk)] for k in range(200)]
+        assert all(expected_faults(r[2:7], r[7:11]) == 0 for r in rec)  # the oracle agrees: nothing read is bad
+        out, ref_out = replay(driver, rec), replay(driver, clean)
+        status = out[:, 1].astype(np.int64)
+        assert np.all(status & FAULT_BITS == 0), sorted(set(status.tolist()))
+        assert np.all(np.isfinite(out[:, 0])) and np.all(np.abs(out[:, 0]) <= P.domain.u_max)
+        assert np.all(np.isfinite(out[:, 2:]))
+        np.testing.assert_array_equal(out, ref_out)

@@ -3,6 +3,12 @@
 References: the cascade's closed form written out by hand, its Jacobian's eigenvalues,
 an exact ZOH simulation of the sampled nominal loop (for the re-plan gain), and the
 statuses/state fields the step documents in design/control_law.py.
+
+Profiles (issue 11): the mode-logic tests (saturation, exit box, contact freeze, fallback and observer
+restart, re-plan) set the observer prior against a measured acceleration, so their controller is built
+from ``params.load(profile="accelerometer")`` (v and a measured, eq. (3), Q = I). The same transitions
+on the shipped default (``params.load()``: the ESO reads p_N, p_P, y only) are tested at the end, with
+the estimator's prior set consistent with the measured y (no innovation, so the estimate is the prior).
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ P_NP = (3.0e5, 5.0e5)  # p_N, p_P [Pa]: inside the guard band and the fitted ran
 
 @pytest.fixture(scope="module")
 def p() -> Params:
-    return params_mod.load()
+    """The mode logic around a measured acceleration (see the module docstring)."""
+    return params_mod.load(profile="accelerometer")
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +92,10 @@ def test_bad_recovery_parameters(p: Params, key: str, value: float, needle: str)
         params_mod.from_dict(data)
 
 
-def test_replan_gain_reaches_zero_at_the_horizon(p: Params) -> None:
+@pytest.mark.parametrize("profile", [None, "accelerometer"], ids=["default", "accelerometer"])
+def test_replan_gain_reaches_zero_at_the_horizon(profile: str | None) -> None:
     # Independent: simulate the sampled loop x+ = Ad x + Bd u_n, u_n = -B^T M x + delta_3, delta+ = E delta.
+    p = params_mod.load(profile=profile)  # the default's Q = diag(1e6, 1e4, 100) and the accelerometer's Q = I
     c = nominal.chain(3, np.diag(p.controller.Q_diag))
     Ts, T = p.controller.Ts, p.recovery.t_replan
     Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, 4))]]) * Ts)
@@ -267,3 +276,103 @@ def test_bad_first_sample_starts_as_after_a_fallback(p: Params, ctl: dict[str, c
     assert int(st0) & cl.STATUS_FALLBACK and x0[IDX["mode"]] == 2.0
     _, nxt, d, st = run_step(c, x0, meas)
     assert d[DIAG["e"]] == 0.0 and st & cl.STATUS_RECOVERY and nxt[IDX["mode"]] == 1.0
+
+
+# --- the same transitions on the shipped default: the ESO inside the step (issue 11) ------------------
+
+EST = slice(IDX["y_hat"], IDX["dw_hat"] + 1)
+
+
+@pytest.fixture(scope="module")
+def pb() -> Params:
+    q = params_mod.load()
+    assert q.estimator.kind == "eso"
+    return q
+
+
+@pytest.fixture(scope="module")
+def cb(pb: Params) -> cl.Controller:
+    return cl.build(pb, "proposed")
+
+
+def bench(meas: np.ndarray) -> np.ndarray:
+    """The bench's reading of a measurement: v and a are not measured (NaN), only p_N, p_P, y are read."""
+    m = meas.copy()
+    m[2] = m[4] = np.nan
+    return m
+
+
+def state_b(p: Params, mode: float, truth: np.ndarray, **kw: float) -> np.ndarray:
+    """As ``state``, with the estimator's prior at the true y, v, a (no innovation, no disturbance)."""
+    x = state(p, mode, a=truth[4], **kw)
+    x[EST] = [truth[3], truth[2], truth[4], 0.0, 0.0]
+    return x
+
+
+def test_default_saturation_enters_recovery(pb: Params, cb: cl.Controller) -> None:
+    xs = np.array([2e-3, 0.0, 0.0])
+    truth = meas_at(xs)
+    u, nxt, _, st = run_step(cb, state_b(pb, 0.0, truth, v1=-1e6), bench(truth))
+    assert st & cl.STATUS_SATURATED and abs(u) == pb.domain.u_max and not st & cl.FAULT_MASK
+    assert nxt[IDX["mode"]] == 1.0
+    x2 = state_b(pb, 1.0, truth)
+    x2[IDX["v1"]] = x2[IDX["z_prev"]] = unsaturated_v1(cb, x2, bench(truth))
+    _, nxt2, d2, st2 = run_step(cb, x2, bench(truth))
+    assert st2 & cl.STATUS_RECOVERY and not st2 & cl.STATUS_REPLAN
+    np.testing.assert_allclose(d2[[DIAG["sigma"], DIAG["dsigma"], DIAG["ddsigma"]]], xs, atol=1e-15)
+    np.testing.assert_allclose(d2[DIAG["u_n"]], law(pb, xs), rtol=1e-12, atol=1e-12)  # the cascade on the estimate
+    np.testing.assert_array_equal(nxt2[DELTA], x2[DELTA])
+
+
+def test_default_exit_box_replans(pb: Params, cb: cl.Controller) -> None:
+    r = pb.recovery
+    xs = 0.5 * np.array([r.exit_sigma, -r.exit_dsigma, r.exit_ddsigma])
+    truth = meas_at(xs)
+    x = state_b(pb, 1.0, truth, k=7000.0)
+    x[IDX["v1"]] = x[IDX["z_prev"]] = unsaturated_v1(cb, x, bench(truth))
+    _, nxt, d, st = run_step(cb, x, bench(truth))
+    assert st & cl.STATUS_REPLAN and not st & cl.STATUS_RECOVERY and not st & cl.STATUS_SATURATED
+    chain = nominal.chain(3, np.diag(pb.controller.Q_diag))  # the default's Q
+    xs_est = d[[DIAG["sigma"], DIAG["dsigma"], DIAG["ddsigma"]]]
+    np.testing.assert_allclose(xs_est, xs, rtol=1e-9)
+    delta0 = nominal.plan_gain(chain, r.t_replan, pb.controller.Ts) @ xs_est
+    np.testing.assert_allclose(d[DIAG["u_n"]], -(chain.B.T @ chain.M) @ xs_est + delta0[2], rtol=1e-9)
+    assert nxt[IDX["k"]] == 1.0 and nxt[IDX["mode"]] == 0.0
+    assert nxt[IDX["N_F"]] == round(r.t_replan / pb.controller.Ts)
+    np.testing.assert_allclose(nxt[DELTA], sla.expm(-chain.Ac.T * pb.controller.Ts) @ delta0, rtol=1e-9)
+
+
+def test_default_contact_freezes_the_observer(pb: Params, cb: cl.Controller) -> None:
+    # Contact is judged on the measured y (not the estimate): on the stop band the super-twisting
+    # estimate is held and the law is in recovery, also when the estimator's prior is far off.
+    y = 0.5 * (pb.recovery.y_contact + pb.guard.y_abs)
+    truth = np.array([*P_NP, 0.0, y, 0.0])
+    for y_hat in (y, 0.0):
+        x = state_b(pb, 0.0, truth, v1=123.0)
+        x[IDX["y_hat"]], x[IDX["s_mem"]] = y_hat, 0.7
+        _, nxt, d, st = run_step(cb, x, bench(truth))
+        assert st & cl.STATUS_CONTACT and not st & cl.FAULT_MASK and not st & cl.STATUS_FALLBACK
+        assert d[DIAG["z"]] == 123.0 and d[DIAG["e"]] == 0.0
+        assert nxt[IDX["v1"]] == 123.0 and nxt[IDX["mode"]] == 1.0
+    y_in = pb.recovery.y_contact - 1e-5
+    _, _, _, st_in = run_step(cb, state_b(pb, 0.0, truth), bench(np.array([*P_NP, 0.0, y_in, 0.0])))
+    assert not st_in & cl.STATUS_CONTACT
+
+
+def test_default_fallback_then_observer_restart(pb: Params, cb: cl.Controller) -> None:
+    xs = np.array([3e-3, 0.0, 0.0])
+    truth = meas_at(xs)
+    bad = bench(truth)
+    bad[3] = np.nan  # the position is read: its loss is a fault (v, a are NaN always and are not)
+    x = state_b(pb, 0.0, truth, v1=50.0)
+    u, nxt, _, st = run_step(cb, x, bad)
+    assert st & cl.STATUS_FALLBACK and st & cl.STATUS_MEAS_NONFINITE and u == 0.0 and nxt[IDX["mode"]] == 2.0
+    # First good sample: the super-twisting prior restarts from the estimated a (e = 0 although
+    # the held prior is off), the law is the cascade, and no re-plan happens on this sample.
+    nxt[IDX["s_mem"]] += 0.3
+    _, nxt2, d2, st2 = run_step(cb, nxt, bench(truth))
+    assert not st2 & cl.STATUS_FALLBACK
+    assert d2[DIAG["e"]] == 0.0 and d2[DIAG["z"]] == nxt[IDX["v1"]]
+    assert st2 & cl.STATUS_RECOVERY and not st2 & cl.STATUS_REPLAN and nxt2[IDX["mode"]] == 1.0
+    xs_est = d2[[DIAG["sigma"], DIAG["dsigma"], DIAG["ddsigma"]]]
+    np.testing.assert_allclose(d2[DIAG["u_n"]], law(pb, xs_est), rtol=1e-12)

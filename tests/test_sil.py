@@ -29,6 +29,7 @@ P = params.load()
 CP, DOM = P.controller, P.domain
 KINDS = ("proposed", "ism")
 IDX = {n: i for i, n in enumerate(cl.STATE_NAMES)}
+EST = slice(IDX["y_hat"], IDX["dw_hat"] + 1)  # the estimator's prior (design.estimator)
 STATUS = cl.DIAG_NAMES.index("status")
 
 
@@ -137,6 +138,44 @@ def test_trajectory_across_t_F_with_both_signs_and_saturation(pair: tuple[CContr
     u = np.array([d[cl.DIAG_NAMES.index("u_raw")] for d in diags])
     assert (u > 0).any() and (u < 0).any(), "both signs of u"
     assert any(_bit(d, cl.STATUS_SATURATED) for d in diags), "saturation"
+    if P.estimator.kind != "measured":  # the default: x_s comes from the estimator, not from meas v, a
+        seq_in = list(seq())
+        v_meas = np.array([m[2] - r[1] for m, r in seq_in])
+        dsigma = diags[:, cl.DIAG_NAMES.index("dsigma")]
+        assert np.all(np.isfinite(c.x[EST])) and np.any(c.x[EST] != 0.0)
+        assert np.abs(dsigma - v_meas).max() > 1e-3  # the measured v (not read) is not what the law used
+
+
+@pytest.fixture(scope="module")
+def bench_run() -> sim.Run:
+    """A closed loop of the default (symbolic) controller on the bench's sensors: its inputs, to replay."""
+    assert P.estimator.kind != "measured"
+    return sim.simulate(P, SymbolicController("proposed", params=P), t_F=BENCH_TF, duration=0.6,
+                        force=sim.PAPER_FORCE, sensors=sim.Sensors.bench(P, seed=1))
+
+
+BENCH_TF = 1.0  # s
+
+
+def test_bench_closed_loop_in_lockstep(pair: tuple[CController, SymbolicController], bench_run: sim.Run) -> None:
+    # The shipped default runs its estimator on what the bench gives: y and the pressures (noisy,
+    # quantised), v and a NaN. Replayed sample by sample, the C follows the CasADi step bit for bit.
+    c, s = pair
+    seq = list(zip(bench_run.meas, bench_run.ref, strict=True))
+    assert np.all(np.isnan(bench_run.meas[:, 2])) and np.all(np.isnan(bench_run.meas[:, 4]))
+    assert c.init(BENCH_TF, *seq[0]) == s.init(BENCH_TF, *seq[0]) == 0  # NaN v, a: not read, no fault
+    close(c.x, s.x, "state after init")
+    diags = np.array(lockstep(c, s, iter(seq)))
+    assert not np.any(diags[:, STATUS].astype(int) & cl.FAULT_MASK)
+    x_est = diags[:, :3] + bench_run.ref[:, :3]  # the estimate of [y, v, a] the law used: x_s + y_ref
+    assert np.all(np.isfinite(x_est))
+    if c.kind == "proposed":
+        # The replay is the recorded loop itself, so the estimator ran on it: its y and v follow the
+        # truth (measured: 4.9 um and 2.1 mm/s at worst; sensor noise 0.5 um rms, 1 um quantisation).
+        np.testing.assert_allclose(diags, bench_run.diag, rtol=RTOL, atol=0)
+        assert np.abs(x_est[:, 0] - bench_run.x[:, 3]).max() < 20e-6
+        assert np.abs(x_est[:, 1] - bench_run.x[:, 2]).max() < 5e-3
+        assert np.abs(bench_run.x[:, 2]).max() > 0.02  # the carriage moves: v_hat is not trivially 0
 
 
 def test_random_states_and_domain_points(pair: tuple[CController, SymbolicController]) -> None:
@@ -181,6 +220,11 @@ def test_recovery_branches_in_lockstep(pair: tuple[CController, SymbolicControll
         x[IDX["k"]], x[IDX["N_F"]] = float(rng.integers(0, 3000)), float(rng.integers(round(CP.t_F_min / CP.Ts), 3000))
         x[IDX["v1"]] = x[IDX["z_prev"]] = rng.uniform(-3000.0, 3000.0)
         x[IDX["s_mem"]] = meas[4]  # on the sliding set (e = 0)
+        if P.estimator.kind != "measured":
+            # The default's ESO reads y only: a prior at the true y, v, a (no innovation) makes the
+            # estimate, and so x_s, what the measurement above describes; v and a are then not read.
+            x[EST] = [meas[3], meas[2], meas[4], 0.0, 0.0]
+            meas[2] = meas[4] = np.nan
         x[IDX["y_ref_prev"]] = ref[0] - CP.Ts * ref[1]
         x[IDX["mode"]] = float(rng.integers(0, 3))
         c.x, s.x = x, x
@@ -275,12 +319,15 @@ def test_interface_rejects_bad_shapes(cc: str) -> None:
         CController("proposed", cc=cc, params=other)
 
 
-def test_closed_loop_c_matches_symbolic() -> None:
+@pytest.mark.parametrize("sensors", ["ideal", "bench"])
+def test_closed_loop_c_matches_symbolic(sensors: str) -> None:
     # Identical controller outputs give CVODES identical inputs; allow 10x the integrator
     # tolerances (relative RTOL, absolute ATOL per SI state) for any reordering inside it.
+    # "bench": the default's ESO on noisy y and pressures, v and a NaN (not read); same noise seed.
     rtol, atol = 10 * sim.RTOL, 10 * sim.ATOL
     for kind in KINDS:
-        runs = [sim.simulate(P, ctrl, t_F=0.1, duration=0.25, label=kind)
+        runs = [sim.simulate(P, ctrl, t_F=0.1, duration=0.25, label=kind,
+                             sensors=sim.Sensors.bench(P, seed=3) if sensors == "bench" else None)
                 for ctrl in (CController(kind), SymbolicController(kind, params=P))]
         np.testing.assert_allclose(runs[0].x, runs[1].x, rtol=rtol, atol=atol, err_msg=kind)
         np.testing.assert_allclose(runs[0].u, runs[1].u, rtol=rtol, atol=DOM.u_max * rtol, err_msg=kind)
