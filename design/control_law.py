@@ -214,7 +214,13 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     guard = validate(params, meas_in, ref_in)
     meas, ref = guard.meas, guard.ref
     ok = ca.logic_and(guard.meas_ok, guard.ref_ok)
+    mode = state[10]
+    # After a fallback the estimator's prior is stale by the gap (it was held): restart it from
+    # the measured position, as at init (the proposed law re-plans in recovery anyway).
+    restart = mode > 0.5 * (MODE_RECOVERY + MODE_RESTART)
     xe = state[11:11 + estimator.N_STATE]
+    if ep.kind != "measured":
+        xe = ca.if_else(restart, estimator.initial(ep.kind, meas[3]), xe)
     est = estimator.correct(ep.kind, ep, Ts, xe, meas[3], meas[2], meas[4])
     x = ca.vertcat(meas[0], meas[1], est.v, est.y)
     xs = ca.vertcat(est.y - ref[0], est.v - ref[1], est.a - ref[2])
@@ -222,12 +228,10 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
     contact = ca.logic_and(ok, ca.fabs(meas[3]) > rp.y_contact) if kind == "proposed" else ca.SX(0)
 
-    mode = state[10]
     if kind == "proposed":
         # After a fallback the prior is stale by the length of the gap: restart it from the
         # estimate (e = 0, as at init) and skip one extrapolation, so the held v1 resumes
         # without a kick that the slow nominal loop would turn into centimetres.
-        restart = mode > 0.5 * (MODE_RECOVERY + MODE_RESTART)
         s_mem = ca.if_else(restart, est.a, state[4])
         v1 = state[5]
         # The observer runs on the acceleration a (s = a - y_ref''), so a jump
@@ -287,8 +291,15 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     else:
         s_next, v1_next = s_mem, v1 + Ts * u_n
         mode_next = ca.SX(MODE_PLAN)
-    # The estimator's prior: the known jerk over the next sample is the model's, Psi + Phi u.
-    xe_next = estimator.propagate(ep.kind, ep, Ts, xe, meas[3], est, u_tilde_applied + ref[3])
+    # The estimator's prior: the known jerk over the next sample is the model's, Psi + Phi u, with
+    # its sensitivity to the estimated y, v, a (the ESO takes that part implicitly).
+    lin = ca.SX.sym("lin", 3)  # y, v, a at which the known jerk is linearised
+    x_lin = model_point(params, ca.vertcat(meas[0], meas[1], lin[1], lin[0]))
+    Psi_lin = ca.substitute(terms.nf.Psi if cp.decomposition == "model"
+                            else ca.substitute(terms.nf.Psi, terms.a, lin[2]), x_sym, x_lin)
+    Phi_lin = ca.substitute(ca.substitute(terms.nf.Phi, su_sym, su), x_sym, x_lin)
+    jerk_grad = ca.substitute(ca.jacobian(Psi_lin + Phi_lin * u, lin), lin, ca.vertcat(est.y, est.v, est.a))
+    xe_next = estimator.propagate(ep.kind, ep, Ts, xe, meas[3], est, u_tilde_applied + ref[3], jerk_grad)
     # delta is unstable: freeze it after t_F, and while the recovery law has the loop.
     propagate = ca.logic_and(active, ca.logic_not(recovering))
     delta_next = ca.if_else(propagate, ca.mtimes(ca.DM(E), delta), delta)

@@ -157,8 +157,21 @@ def correct(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, v_meas: c
     raise ValueError(f"estimator.kind = {kind!r}: allowed values are {list(KINDS)}")
 
 
-def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Estimate, jerk: ca.SX) -> ca.SX:
-    """The prior for the next sample, given the known jerk ``jerk`` [m/s^3] held over the sample."""
+def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Estimate, jerk: ca.SX,
+              jerk_grad: ca.SX | None = None) -> ca.SX:
+    """The prior for the next sample, given the known jerk ``jerk`` [m/s^3] at the estimate.
+
+    ``jerk_grad`` (1 x 3) is its sensitivity to the estimated y, v, a. The ESO takes that part
+    implicitly, at the prior it predicts: holding it explicitly over the sample integrates the
+    pneumatic spring (-k S^2 / M (p_P/V_P + p_N/V_N) v, up to 3e5 1/s^2 near the end of the
+    stroke) by forward Euler, and the estimator loop's spectral radius reached 1.04 there
+    (it diverged with u saturated on an end stop). With c the sensitivity, padded to the chain,
+
+    .. math:: x^-_{k+1} = A_d \\hat x_k + B_d (j_k - c^T \\hat x_k + c^T x^-_{k+1}),
+
+    solved by Sherman-Morrison; 1 - c^T B_d >= 1 because the spring and the damping terms
+    have c_v, c_a <= 0 (the y term, through the volumes, is O(1e-4) at 1 ms).
+    """
     if kind == "measured":
         return ca.vertcat(e.y, e.v, e.a, 0.0, 0.0)
     if kind == "levant":
@@ -176,14 +189,19 @@ def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Esti
     if kind == "eso":
         Ad, Bd = chain_matrices(Ts)
         x = e.vector()
-        return ca.mtimes(ca.DM(Ad), x) + ca.DM(Bd) * jerk
+        if jerk_grad is None:
+            return ca.mtimes(ca.DM(Ad), x) + ca.DM(Bd) * jerk
+        c = ca.horzcat(ca.reshape(jerk_grad, 1, 3), ca.SX.zeros(1, N_STATE - 3))
+        z = ca.mtimes(ca.DM(Ad), x) + ca.DM(Bd) * (jerk - ca.mtimes(c, x))
+        return z + ca.DM(Bd) * (ca.mtimes(c, z) / (1.0 - ca.mtimes(c, ca.DM(Bd))))
     raise ValueError(f"estimator.kind = {kind!r}: allowed values are {list(KINDS)}")
 
 
 def hold(kind: str, Ts: float, xe: ca.SX) -> ca.SX:
-    """The prior across a sample with no usable measurement (fallback): kinematic prediction."""
-    if kind == "measured":
-        return xe
-    Ad, _ = chain_matrices(Ts)
-    return ca.mtimes(ca.DM(Ad), xe) if kind == "eso" else ca.vertcat(
-        xe[0] + Ts * xe[1] + 0.5 * Ts * Ts * xe[2], xe[1] + Ts * xe[2], xe[2], 0.0, 0.0)
+    """The prior across a sample with no usable measurement (fallback): held as it is.
+
+    Coasting the chain on a stale acceleration and disturbance drifted 35 mm in a 0.2 s
+    sensor drop-out while the valve was at 0 V; the step restarts the estimator from the
+    measurement on the first good sample instead (``control_law``, mode 2).
+    """
+    return xe
