@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit report report-c bench campaign fuzz fmu float target misra clean
+.PHONY: venv codegen test lint verify fit tune report report-c bench campaign fuzz fmu float target pil misra clean
 
 venv: $(STAMP)
 
@@ -34,6 +34,10 @@ verify: venv
 fit: venv
 	$(PYTHON) -m design fit
 
+## tune: choose Q (w), k1, k2, rho and the ESO's q_w by closed-loop runs; writes docs/tune.md (add --write by hand)
+tune: venv
+	$(PYTHON) -m harness.tune
+
 ## report: the paper's experiments (figures + metrics table) with the symbolic controller; report-c uses the C one
 report: venv
 	$(PYTHON) -m harness.experiments --out report --controller symbolic
@@ -57,6 +61,10 @@ fuzz: venv
 ## target: Cortex-M4F cross-build (double and float): code size and worst-case stack of the step
 target: venv
 	$(PYTHON) -m codegen.target
+
+## pil: processor-in-the-loop on QEMU's Cortex-M4F (mps2-an386): lockstep with the host, closed loop, instructions/step
+pil: venv
+	$(PYTHON) -m codegen.pil
 
 ## fmu: FMI 2.0 co-simulation FMU of the proposed controller (build/pt3sm.fmu), validated by FMPy
 fmu: venv

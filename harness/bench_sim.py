@@ -6,7 +6,9 @@
    truth rhs (a CasADi Function called from Python) with the CasADi controller step.
 
 Experiment: proposed controller, poly valve, y_ref = 0.04 sin t, F_ext = 500 sin(0.5 t), t_F = 2 s,
-ideal sensors, 20 s. Reported: median wall time, simulated seconds per wall second, ratios, the
+20 s, sensors ``--sensors``: ``ideal`` (default) or ``bench`` (``harness.simulate.Sensors.bench`` of the
+parameter file, seed 0; every simulator reads the same noise stream, the fast one through
+``harness.fastsim.sensor_inputs``). Reported: median wall time, simulated seconds per wall second, ratios, the
 maximum position difference to the reference, and the peak resident memory of the process doing
 the runs (each simulator runs in its own fresh process; "delta" is over the same process after
 imports and set-up, before the first timed run).
@@ -38,7 +40,16 @@ def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
-def _scipy_run(params, duration: float) -> tuple[np.ndarray, np.ndarray]:
+def _sensors(params, kind: str):
+    """The sensors of every simulator in this benchmark (a fresh object: it holds the noise generator)."""
+    from harness import simulate as sim
+
+    if kind not in sim.SENSOR_KINDS:
+        raise ValueError(f"sensors {kind!r}: allowed are {sim.SENSOR_KINDS}")
+    return sim.Sensors.bench(params, seed=0) if kind == "bench" else sim.Sensors()
+
+
+def _scipy_run(params, duration: float, sensors: str = "ideal") -> tuple[np.ndarray, np.ndarray]:
     """Per-sample solve_ivp with the numeric rhs; the controller is the CasADi step (not compiled)."""
     import casadi as ca
     from scipy.integrate import solve_ivp
@@ -55,10 +66,11 @@ def _scipy_run(params, duration: float) -> tuple[np.ndarray, np.ndarray]:
     p0 = sim.leak_equilibrium(params, "poly")
     x = np.array([p0, p0, 0.0, 0.0])
     ys = np.zeros(n)
+    sens = _sensors(params, sensors)
     for k in range(n):
         t = k * Ts
         a = float(rhs(x, 0.0, force.value(t))[2])
-        meas = np.array([x[0], x[1], x[2], x[3], a])
+        meas = sens.measure(x, a)
         r = ref(t)
         if k == 0:
             ctrl.init(2.0, meas, r)
@@ -70,7 +82,7 @@ def _scipy_run(params, duration: float) -> tuple[np.ndarray, np.ndarray]:
     return np.arange(n) * Ts, ys
 
 
-def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
+def run_one(name: str, duration: float, repeats: int, out: Path, sensors: str = "ideal") -> dict:
     """Time ``repeats`` runs of simulator ``name`` in this process; save the last trajectory to ``out``."""
     from design.params import load
     from harness import fastsim as fs
@@ -79,23 +91,24 @@ def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
     params = load()
     Ts = params.controller.Ts
     n = int(round(duration / Ts))
-    info: dict = {"name": name, "repeats": repeats}
+    info: dict = {"name": name, "repeats": repeats, "sensors": sensors}
     if name == "fast":
         t0 = time.perf_counter()
-        fsim = fs.FastSim.load(params, fs.Config(kind="proposed", valve="poly", n_samples=n,
+        fsim = fs.FastSim.load(params, fs.Config(kind="proposed", valve="poly", sensors=sensors, n_samples=n,
                                                  decimation=FAST_DECIMATION))
         info["build_s"] = time.perf_counter() - t0  # generation + gcc, or cache hit
-        p = fs.default_inputs(params, t_F=2.0)
+        kw, noise = fs.sensor_inputs(_sensors(params, sensors), n)
+        p = fs.default_inputs(params, t_F=2.0, **kw)
 
         def once() -> np.ndarray:
-            return fsim.run(p).y
+            return fsim.run(p, noise).y
     elif name == "reference":
         def once() -> np.ndarray:
             return sim.simulate(params, sim.SymbolicController(params, "proposed"), t_F=2.0, duration=duration,
-                                reference=sim.SINE, valve="poly").x[:, 3]
+                                reference=sim.SINE, valve="poly", sensors=_sensors(params, sensors)).x[:, 3]
     elif name == "scipy":
         def once() -> np.ndarray:
-            return _scipy_run(params, duration)[1]
+            return _scipy_run(params, duration, sensors)[1]
     else:
         raise ValueError(f"simulator {name!r}: allowed are {SIMULATORS}")
     info["rss_setup_mb"] = _maxrss_mb()
@@ -112,7 +125,7 @@ def run_one(name: str, duration: float, repeats: int, out: Path) -> dict:
     info["rss_peak_mb"] = _maxrss_mb()
     info["duration"] = duration
     if name == "fast":  # why: timing a run whose integration broke would benchmark garbage
-        info["sim_failed"] = bool(fsim.run(p).sim_failed)
+        info["sim_failed"] = bool(fsim.run(p, noise).sim_failed)
     np.save(out, y)
     return info
 
@@ -124,12 +137,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference-repeats", type=int, default=3)
     ap.add_argument("--scipy-repeats", type=int, default=1)
     ap.add_argument("--only", choices=SIMULATORS, nargs="*", default=list(SIMULATORS))
+    ap.add_argument("--sensors", choices=("ideal", "bench"), default="ideal",
+                    help="ideal: exact state (default); bench: [sensors] of the parameter file, seed 0")
     ap.add_argument("--one", choices=SIMULATORS, help=argparse.SUPPRESS)  # internal: run in a child process
     ap.add_argument("--repeats", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
-        info = run_one(args.one, args.duration, args.repeats, args.out)
+        info = run_one(args.one, args.duration, args.repeats, args.out, args.sensors)
         print(json.dumps(info))
         return 0
 
@@ -141,14 +156,15 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(tmp, f"{name}.npy")
             print(f"running {name} x {repeats[name]} ...", file=sys.stderr, flush=True)
             cp = subprocess.run([sys.executable, "-m", "harness.bench_sim", "--one", name, "--duration",
-                                 str(args.duration), "--repeats", str(repeats[name]), "--out", str(out)],
+                                 str(args.duration), "--repeats", str(repeats[name]), "--out", str(out),
+                                 "--sensors", args.sensors],
                                 check=True, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
             results[name] = json.loads(cp.stdout.strip().splitlines()[-1])
             results[name]["y"] = np.load(out)
     y_ref = results["reference"]["y"]
     t_ref = results["reference"]["median_s"]
     print(f"\nOne paper experiment: proposed, poly valve, 0.04 sin t, 500 sin(0.5 t) N, t_F = 2 s, "
-          f"{args.duration:g} s simulated; medians.")
+          f"{args.duration:g} s simulated, {args.sensors} sensors; medians.")
     hdr = (f"{'simulator':<11}{'runs':>5}{'median [s]':>12}{'cpu [s]':>10}{'sim s / wall s':>16}{'vs reference':>14}"
            f"{'vs scipy':>10}{'max|dy| [m]':>13}{'peak RSS [MB]':>15}{'delta [MB]':>12}")
     print(hdr)

@@ -8,11 +8,20 @@ the whole run is code-generated to C, compiled with gcc (:data:`DEFAULT_FLAGS`) 
 would convert the inputs to DM, which costs more than the run). One call from Python simulates one run.
 
 Everything that varies inside a campaign is a runtime input (see :data:`PARAM_NAMES`): the truth
-plant spread, t_F, the reference, the force, the quantisation step, the differentiator bound and the
-initial pressures; the per-sample sensor noise is an input array (:data:`NOISE_NAMES`). The sines
-of the reference and of the force are advanced by exact rotations inside the loop. What changes
-the generated code is a :class:`Config`: controller kind, valve, sensor path, run length, decimation
-and the integrator sub-step.
+plant spread, t_F, the reference, the force, the sensors' quantisation step, pressure offset and
+delay, and the initial pressures; the per-sample sensor noise is an input array
+(:data:`NOISE_NAMES`). The sines of the reference and of the force are advanced by exact rotations
+inside the loop. What changes the generated code is a :class:`Config`: controller kind, valve,
+sensor kind, largest delay, run length, decimation and the integrator sub-steps.
+
+Sensors: the two kinds of ``harness.simulate.Sensors``, sample for sample. ``"ideal"``: exact p_N,
+p_P, v, y and dv/dt at the sample. ``"bench"``: y plus the noise input, quantised to ``y_quant``
+(round to nearest); p_N + noise - ``p_offset`` and p_P + noise + ``p_offset``; v and a are NaN (no
+sensor: the configured step must not read them, see ``control_law.measured_fields``). Either kind is
+delayed by ``delay`` samples (0 .. ``Config.max_delay``): the controller at sample k reads the sensor
+sample of k - delay, the first one (k = 0) until then. :func:`harness_noise` is the noise stream
+``Sensors(kind="bench", seed=seed)`` draws, and :func:`sensor_inputs` turns a ``Sensors`` into this
+simulator's inputs.
 
 Integrator: classical RK4, ``substeps`` = 2 steps per sample (h = 0.5 ms; input held, F_ext at the
 stage times). Measured closed-loop position difference to the CVODES reference (proposed controller,
@@ -42,7 +51,8 @@ consequences (pressure range, non-finite). The accumulators count the failing sa
 (``n_sim_fail``), the first one (``k_sim_fail``, -1 if none) and which criteria it failed
 (``sim_fail_bits``); :meth:`FastRun.metrics` then reports every other metric as NaN: a broken run is
 never kept as data. Example: a truth plant whose chamber bottom V0 / S lies inside the stroke (the
-campaign's V0 and S spread allows 66 mm < y_stop = 74 mm) driven there: the pneumatic spring's
+campaign's former V0 spread, 0.9 V0, allowed 66 mm < y_stop = 74 mm; it now keeps V0 / S >= y_stop +
+1 mm) driven there: the pneumatic spring's
 1 / V stiffness grows without bound as V -> 0, CVODES stops with mxstep at V ~ 0.5 % V0 and RK4 steps
 across V = 0 into a negative volume; the run fails "RK4 step unstable" one sample before that.
 """
@@ -78,18 +88,18 @@ PARAM_NAMES = SPREAD_NAMES + (
     "ref_offset",  # m
     "F_amp",       # N    F_ext = F_amp sin(F_omega t)
     "F_omega",     # rad/s
-    "y_quant",     # m    position quantisation step (0: none); levant sensors only
-    "L",           # m/s^3  Levant differentiator bound on |y'''|; levant sensors only
+    "y_quant",     # m    position quantisation step (0: none); bench sensors only
+    "p_offset",    # Pa   pressure calibration offset: p_N reads -p_offset, p_P +p_offset; bench sensors only
+    "delay",       # samples  measurement delay, an integer in [0, Config.max_delay] (both kinds)
     "p0_N",        # Pa   initial chamber pressures (leak equilibrium of the truth valve)
     "p0_P",        # Pa
 )
-# Additive per-sample noise [m, Pa, Pa, m/s, m/s^2]: levant sensors use the first three, noisy all five.
-NOISE_NAMES = ("y_noise", "p_N_noise", "p_P_noise", "v_noise", "a_noise")
+# Additive per-sample sensor noise [m, Pa, Pa] (bench sensors; ideal ones ignore it).
+NOISE_NAMES = ("y_noise", "p_N_noise", "p_P_noise")
 # Sines of the reference and the force, advanced by an exact rotation each sample (no sin() in the
 # loop, and no per-sample arrays to build in numpy: both cost as much as the simulation itself).
 PHASOR_NAMES = ("sin_ref", "cos_ref", "sin_F", "cos_F")
 PLANT_NAMES = ("p_N", "p_P", "v", "y")
-DIFF_NAMES = ("z0", "z1", "z2")  # Levant differentiator state (m, m/s, m/s^2)
 # In-loop metric accumulators (every sample, independent of the recording decimation).
 ACC_NAMES = (
     "u_last", "tv_u", "energy_u2", "n_sat", "n_phi_floor", "max_sigma", "max_sigma_after_tF",
@@ -125,13 +135,18 @@ RK4_STABILITY = 2.785
 CONTACT_MARGIN = 1e-3  # m
 
 
-def state_names() -> tuple[str, ...]:
-    """Names of the accumulated closed-loop state: plant, controller, differentiator, sample index, metrics.
+def delay_names(max_delay: int) -> tuple[str, ...]:
+    """The sensor delay line: ``d<j>_<field>`` is the sensor sample of k - j (j = 1 .. max_delay)."""
+    return tuple(f"d{j}_{n}" for j in range(1, max_delay + 1) for n in control_law.MEAS_NAMES)
+
+
+def state_names(max_delay: int = 1) -> tuple[str, ...]:
+    """Names of the accumulated closed-loop state: plant, controller, sensor delay line, sample index, metrics.
 
     Built from ``control_law.STATE_NAMES`` each call: the controller's layout may grow.
     """
-    return (PLANT_NAMES + tuple("c_" + n for n in control_law.STATE_NAMES) + DIFF_NAMES + ("k",) + PHASOR_NAMES
-            + ACC_NAMES)
+    return (PLANT_NAMES + tuple("c_" + n for n in control_law.STATE_NAMES) + delay_names(max_delay) + ("k",)
+            + PHASOR_NAMES + ACC_NAMES)
 
 
 def rec_names() -> tuple[str, ...]:
@@ -140,26 +155,30 @@ def rec_names() -> tuple[str, ...]:
             + control_law.REF_NAMES + control_law.DIAG_NAMES)
 
 
+SENSOR_KINDS = ("ideal", "bench")  # as harness.simulate.SENSOR_KINDS
+MAX_DELAY = 10  # samples: harness.simulate.Sensors' range
+
+
 @dataclass(frozen=True)
 class Config:
     """What the generated code depends on (besides the design parameters baked into the controller).
 
-    ``sensors``: ``"ideal"`` (exact state and dv/dt at the sample), ``"levant"`` (noisy, quantised
-    position through the order-2 Levant differentiator, ``diff_substeps`` Euler steps per sample,
-    noisy pressures; as ``harness.simulate.Sensors``) or ``"noisy"`` (the ideal measurements with
-    additive noise on every channel and the position quantised: velocity and acceleration sensors).
-    ``decimation``: record every n-th sample. ``substeps``: RK4 steps per sample off the end stops;
-    ``contact_substeps`` (a multiple of it) near one (see the module docstring); equal values
-    disable the switch.
+    ``sensors``: ``"ideal"`` or ``"bench"``, the kinds of ``harness.simulate.Sensors`` (see the
+    module docstring); ``"bench"`` needs an estimator in the step (``[estimator] kind`` other than
+    ``"measured"``: there is no velocity or acceleration sensor). ``max_delay``: the longest
+    measurement delay a run may ask for (its ``delay`` input; the delay line holds 5 state entries per
+    sample of delay). ``decimation``: record every n-th sample. ``substeps``: RK4 steps per sample off
+    the end stops; ``contact_substeps`` (a multiple of it) near one (see the module docstring); equal
+    values disable the switch.
     """
 
     kind: str = "proposed"
     valve: str = "poly"
     sensors: str = "ideal"
+    max_delay: int = 1
     n_samples: int = 20000
     decimation: int = 10
     substeps: int = 2
-    diff_substeps: int = 20
     contact_substeps: int = 8
 
     def __post_init__(self) -> None:
@@ -167,9 +186,11 @@ class Config:
             raise ValueError(f"Config.kind = {self.kind!r}: allowed values are ['proposed', 'ism']")
         if self.valve not in ("poly", "iso"):
             raise ValueError(f"Config.valve = {self.valve!r}: allowed values are ['poly', 'iso']")
-        if self.sensors not in ("ideal", "levant", "noisy"):
-            raise ValueError(f"Config.sensors = {self.sensors!r}: allowed values are ['ideal', 'levant', 'noisy']")
-        for name in ("n_samples", "decimation", "substeps", "diff_substeps", "contact_substeps"):
+        if self.sensors not in SENSOR_KINDS:
+            raise ValueError(f"Config.sensors = {self.sensors!r}: allowed values are {list(SENSOR_KINDS)}")
+        if not (isinstance(self.max_delay, int) and 0 <= self.max_delay <= MAX_DELAY):
+            raise ValueError(f"Config.max_delay = {self.max_delay!r}: allowed range is 0 .. {MAX_DELAY}")
+        for name in ("n_samples", "decimation", "substeps", "contact_substeps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Config.{name} = {getattr(self, name)!r}: allowed range is [1, inf)")
         if self.contact_substeps % self.substeps:
@@ -182,7 +203,7 @@ class Config:
 
 def default_inputs(params: Params, *, t_F: float = 2.0, ref_amp: float = 0.04, ref_omega: float = 1.0,
                    ref_offset: float = 0.0, F_amp: float = 500.0, F_omega: float = 0.5, y_quant: float = 0.0,
-                   L: float = 2000.0, p0: float | None = None, **spread: float) -> np.ndarray:
+                   p_offset: float = 0.0, delay: int = 0, p0: float | None = None, **spread: float) -> np.ndarray:
     """The runtime parameter vector (ordered as :data:`PARAM_NAMES`); spread defaults to Table I.
 
     ``p0`` defaults to the leak equilibrium of the ``poly`` valve; pass the valve's own (see
@@ -199,7 +220,7 @@ def default_inputs(params: Params, *, t_F: float = 2.0, ref_amp: float = 0.04, r
     vals = {"M": pl.M, "b_v": pl.b_v, "V0": pl.V0, "S": pl.S, "T": pl.T, "phi_scale": 1.0, "psi_scale": 1.0}
     vals.update(spread)
     vals.update(t_F=t_F, ref_amp=ref_amp, ref_omega=ref_omega, ref_offset=ref_offset, F_amp=F_amp, F_omega=F_omega,
-                y_quant=y_quant, L=L, p0_N=p0, p0_P=p0)
+                y_quant=y_quant, p_offset=p_offset, delay=delay, p0_N=p0, p0_P=p0)
     return np.array([float(vals[n]) for n in PARAM_NAMES])
 
 
@@ -212,11 +233,12 @@ def n_force(cfg: Config) -> int:
 
 
 def c_param_names(cfg: Config) -> tuple[str, ...]:
-    """Parameters the generated code reads: the spread, init and sensor settings, and the phasors'
-    amplitudes and rotations (cos, sin of omega Ts) and the force's stage offsets (cos, sin of omega tau_j)."""
+    """Parameters the generated code reads: the spread, t_F, the sensor settings, the initial pressures,
+    the phasors' amplitudes and rotations (cos, sin of omega Ts) and the force's stage offsets (cos, sin
+    of omega tau_j)."""
     stages = tuple(f"F_tau_{cs}{j}" for j in range(1, n_force(cfg)) for cs in "cs")
-    return (SPREAD_NAMES + ("t_F", "y_quant", "L", "p0_N", "p0_P", "ref_amp", "ref_omega", "ref_offset", "ref_rot_c",
-                            "ref_rot_s", "F_amp", "F_rot_c", "F_rot_s") + stages)
+    return (SPREAD_NAMES + ("t_F", "y_quant", "p_offset", "delay", "p0_N", "p0_P", "ref_amp", "ref_omega",
+                            "ref_offset", "ref_rot_c", "ref_rot_s", "F_amp", "F_rot_c", "F_rot_s") + stages)
 
 
 def input_names(cfg: Config) -> tuple[str, ...]:
@@ -224,33 +246,47 @@ def input_names(cfg: Config) -> tuple[str, ...]:
     return NOISE_NAMES
 
 
-def _sense(params: Params, cfg: Config, P: dict[str, ca.SX], x: ca.SX, zd: ca.SX, noise: ca.SX, F: ca.SX,
-           spread: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
-    """Measurement at the sample (force F there) and the differentiator state after it: (meas, zd_next)."""
-    if cfg.sensors in ("ideal", "noisy"):
+def _sense(params: Params, cfg: Config, P: dict[str, ca.SX], x: ca.SX, noise: ca.SX, F: ca.SX,
+           spread: dict[str, ca.SX]) -> ca.SX:
+    """The sensor sample at the sample (force F there), before the delay: MEAS_NAMES as
+    ``harness.simulate.Sensors.measure`` forms it."""
+    if cfg.sensors == "ideal":
         a = truth_rhs(params, x, 0.0, F, cfg.valve, spread=spread)[2]  # dv/dt does not depend on u
-        if cfg.sensors == "ideal":
-            return ca.vertcat(x[0], x[1], x[2], x[3], a), zd
+        return ca.vertcat(x[0], x[1], x[2], x[3], a)
     q = P["y_quant"]
     y = x[3] + noise[0]
     q_safe = ca.if_else(q > 0, q, 1.0)  # why: both if_else branches are evaluated; avoid y/0
+    # floor(r + 0.5) is np.round except on exact ties (r = n + 1/2), which noise makes measure zero
     y = ca.if_else(q > 0, q_safe * ca.floor(y / q_safe + 0.5), y)
-    if cfg.sensors == "noisy":
-        return ca.vertcat(x[0] + noise[1], x[1] + noise[2], x[2] + noise[3], y, a + noise[4]), zd
-    L = P["L"]
-    L13, L23 = L ** (1.0 / 3.0), L ** (2.0 / 3.0)
-    h = params.controller.Ts / cfg.diff_substeps
-    z0, z1, z2 = zd[0], zd[1], zd[2]
-    for _ in range(cfg.diff_substeps):  # the same Euler steps as harness.simulate.Sensors._differentiate
-        e = z0 - y
-        se = ca.sign(e)
-        ae = ca.fabs(e)
-        d0 = -2.0 * L13 * ae ** (2.0 / 3.0) * se + z1
-        d1 = -2.12 * L23 * ae ** (1.0 / 3.0) * se + z2
-        d2 = -1.1 * L * se
-        z0, z1, z2 = z0 + h * d0, z1 + h * d1, z2 + h * d2
-    meas = ca.vertcat(x[0] + noise[1], x[1] + noise[2], z1, y, z2)
-    return meas, ca.vertcat(z0, z1, z2)
+    off = P["p_offset"]
+    nan = ca.SX(float("nan"))  # no velocity or acceleration sensor
+    return ca.vertcat(x[0] + noise[1] - off, x[1] + noise[2] + off, nan, y, nan)
+
+
+def _sensed_fields(cfg: Config) -> tuple[int, ...]:
+    """Indices into MEAS_NAMES the sensors produce: all for ideal ones; bench: p_N, p_P, y (v, a are NaN)."""
+    if cfg.sensors == "ideal":
+        return tuple(range(len(control_law.MEAS_NAMES)))
+    return tuple(control_law.MEAS_NAMES.index(n) for n in ("p_N", "p_P", "y"))
+
+
+def _delay(cfg: Config, P: dict[str, ca.SX], m: ca.SX, line: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The measurement the controller reads and the delay line after the sample: (meas, line_next).
+
+    ``line`` holds the sensor samples of k - 1 .. k - max_delay (all the first sample before k = 1),
+    so ``meas`` is the sample of k - delay, or the first one while k < delay (Sensors.measure).
+    """
+    nm = len(control_law.MEAS_NAMES)
+    if cfg.max_delay == 0:
+        return m, line
+    fields = _sensed_fields(cfg)  # bench v and a stay NaN whatever the delay (kept out of the state)
+    d = P["delay"]
+    out = [m[i] for i in range(nm)]
+    for i in fields:
+        for j in range(1, cfg.max_delay + 1):
+            out[i] = ca.if_else(d == j, line[(j - 1) * nm + i], out[i])
+    stored = ca.vertcat(*[m[i] if i in fields else ca.SX(0) for i in range(nm)])
+    return ca.vertcat(*out), ca.vertcat(stored, line[:(cfg.max_delay - 1) * nm])
 
 
 def _rk4(params: Params, valve: str, n_sub: int, x: ca.SX, u: ca.SX, F: list[ca.SX],
@@ -389,12 +425,16 @@ def build(params: Params, cfg: Config) -> Functions:
     ``X_final``: :func:`state_names`; ``REC``: :func:`rec_names` x
     (n_samples / decimation), the first sample of each decimation block.
     """
+    if cfg.sensors == "bench" and params.estimator.kind == "measured":
+        raise ValueError("Config.sensors = 'bench' has no velocity or acceleration sensor: estimator.kind = "
+                         "'measured' needs sensors 'ideal'; choose estimator 'levant' or 'eso'")
     ctrl = control_law.build(params, cfg.kind)  # rebuilt every time: the controller may change
     Ts = params.controller.Ts
     nc = len(control_law.STATE_NAMES)
     nm, nr = len(control_law.MEAS_NAMES), len(control_law.REF_NAMES)
-    names = state_names()
+    names = state_names(cfg.max_delay)
     nx = len(names)
+    nd = len(delay_names(cfg.max_delay))
     nw = len(input_names(cfg))
     ia = {n: names.index(n) for n in ACC_NAMES}
 
@@ -404,7 +444,7 @@ def build(params: Params, cfg: Config) -> Functions:
     spread = {n: P[n] for n in SPREAD_NAMES}
     X = ca.SX.sym("X", nx)
     w = ca.SX.sym("w", nw)
-    x, c, zd, k = X[0:4], X[4:4 + nc], X[4 + nc:7 + nc], X[7 + nc]
+    x, c, line, k = X[0:4], X[4:4 + nc], X[4 + nc:4 + nc + nd], X[4 + nc + nd]
     sR, cR, sF, cF = (X[names.index(n)] for n in PHASOR_NAMES)
     A = {n: X[ia[n]] for n in ACC_NAMES}
     t = k * Ts
@@ -416,10 +456,10 @@ def build(params: Params, cfg: Config) -> Functions:
     phasors_next = [sR * P["ref_rot_c"] + cR * P["ref_rot_s"], cR * P["ref_rot_c"] - sR * P["ref_rot_s"],
                     sF * P["F_rot_c"] + cF * P["F_rot_s"], cF * P["F_rot_c"] - sF * P["F_rot_s"]]
 
-    meas, zd_next = _sense(params, cfg, P, x, zd, noise, F0, spread)
+    meas, line_next = _delay(cfg, P, _sense(params, cfg, P, x, noise, F0, spread), line)
     assert meas.numel() == nm
     u, c_next, diag = ctrl.step(c, meas, ref)
-    # The first RK4 stage is evaluated here: with ideal/noisy sensors it shares dv/dt with the measurement.
+    # The first RK4 stage is evaluated here: with ideal sensors it shares dv/dt with the measurement.
     k1 = truth_rhs(params, x, u, F0, cfg.valve, spread=spread)
     near = _near_stop(params, x)  # why also without the switch: the stability check includes the stop
     h = ca.if_else(near, Ts / cfg.contact_substeps, Ts / cfg.substeps)
@@ -455,7 +495,7 @@ def build(params: Params, cfg: Config) -> Functions:
         "y_absmax": ca.if_else(ca.fabs(x[3]) > A["y_absmax"], ca.fabs(x[3]), A["y_absmax"]),
         **_update_sim_fail(A, fail_bits, k, x),
     }
-    rest_next = ca.vertcat(c_next, zd_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
+    rest_next = ca.vertcat(c_next, line_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
     rec = ca.vertcat(t, x, u, meas, ref, diag)
     # Everything but the plant integration is one SX function (cse: one evaluation of shared terms).
     pre = ca.Function("fastsim_pre", [X, p, w], [u, k1, near, rest_next, rec], {"cse": True})
@@ -497,16 +537,18 @@ def build(params: Params, cfg: Config) -> Functions:
     pm = ca.MX.sym("p", p.numel())
     W = ca.MX.sym("W", nw, cfg.n_samples)
     x0s, w0 = ca.SX.sym("x0", 4), ca.SX.sym("w0", nw)
-    m0, _ = _sense(params, cfg, P, x0s, ca.vertcat(x0s[3], 0, 0), w0, ca.SX(0), spread)
-    first = ca.Function("fastsim_first", [x0s, p, w0], [m0])
+    m0 = _sense(params, cfg, P, x0s, w0, ca.SX(0), spread)  # the sensor sample at k = 0 (any delay reads it)
+    # The delay line starts full of it; bench v, a slots are 0 (never read, see _delay).
+    fields0 = ca.vertcat(*[m0[i] if i in _sensed_fields(cfg) else ca.SX(0) for i in range(m0.numel())])
+    first = ca.Function("fastsim_first", [x0s, p, w0], [m0, ca.repmat(fields0, cfg.max_delay, 1)])
     x0 = ca.vertcat(pm[cpn.index("p0_N")], pm[cpn.index("p0_P")], 0, 0)
-    meas0 = first(x0, pm, W[:, 0])
+    meas0, line0 = first(x0, pm, W[:, 0])
     a0, om0 = pm[cpn.index("ref_amp")], pm[cpn.index("ref_omega")]
     ref0 = ca.vertcat(pm[cpn.index("ref_offset")], a0 * om0, 0, -a0 * om0**3)  # the reference at t = 0
     c0 = ctrl.init(pm[cpn.index("t_F")], meas0, ref0)[0]
     acc0 = {n: 0.0 for n in ACC_NAMES}
     acc0.update(p_min=np.inf, p_max=-np.inf, k_sim_fail=-1.0)
-    X0 = ca.vertcat(x0, c0, ca.vertcat(x0[3], 0, 0), 0, 0, 1, 0, 1, *[acc0[n] for n in ACC_NAMES])
+    X0 = ca.vertcat(x0, c0, line0, 0, 0, 1, 0, 1, *[acc0[n] for n in ACC_NAMES])
     Xall, REC = outer(X0, pm, W)
     run = ca.Function("fastsim_run", [pm, W], [finish(Xall[:, -1], pm), REC], ["p", "W"], ["X_final", "rec"])
     return Functions(step=step, run=run, n_state=nx, n_rec=int(rec.numel()))
@@ -558,7 +600,7 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
     subprocess.run([cc, *flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(out / "fastsim_run.c"), "-lm"],
                    check=True, capture_output=True, text=True)
     os.replace(tmp_lib, lib)
-    meta = Meta(config=asdict(cfg), Ts=params.controller.Ts, state_names=list(state_names()),
+    meta = Meta(config=asdict(cfg), Ts=params.controller.Ts, state_names=list(state_names(cfg.max_delay)),
                 rec_names=list(rec_names()), param_names=list(c_param_names(cfg)), noise_names=list(input_names(cfg)),
                 source_hash=key, lib=str(lib))
     meta_path.write_text(json.dumps(asdict(meta), indent=1))
@@ -733,6 +775,10 @@ class FastSim:
         if noise.shape != (n, len(NOISE_NAMES)):
             raise ValueError(f"noise shape {noise.shape}: expected {(n, len(NOISE_NAMES))}")
         P = dict(zip(PARAM_NAMES, p, strict=True))
+        d = P["delay"]
+        if not (d == int(d) and 0 <= d <= cfg.max_delay):
+            raise ValueError(f"delay = {d!r} samples: allowed are the integers 0 .. {cfg.max_delay} "
+                             f"(Config.max_delay of this library)")
         Ts = self.Ts
         P.update(ref_rot_c=np.cos(P["ref_omega"] * Ts), ref_rot_s=np.sin(P["ref_omega"] * Ts),
                  F_rot_c=np.cos(P["F_omega"] * Ts), F_rot_s=np.sin(P["F_omega"] * Ts))
@@ -742,7 +788,8 @@ class FastSim:
         return np.array([P[k] for k in c_param_names(cfg)]), noise
 
     def run(self, p: np.ndarray, noise: np.ndarray | None = None) -> FastRun:
-        """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`) and ``noise`` (n_samples x 5)."""
+        """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`) and ``noise`` (n_samples x 3,
+        :data:`NOISE_NAMES`; None: zero)."""
         pc, Wt = self.inputs(p, noise)
         Xf, REC = self.call(pc, Wt)
         return FastRun(rec=REC.T, final=Xf, rec_names=self.rec_names,
@@ -750,12 +797,21 @@ class FastSim:
 
 
 def harness_noise(n_samples: int, seed: int, y_noise: float, p_noise: float) -> np.ndarray:
-    """The noise sequence ``harness.simulate.Sensors(seed=seed)`` draws, as an (n_samples, 3) array.
+    """The noise ``harness.simulate.Sensors(kind="bench", seed=seed)`` adds, as an (n_samples, 3) array.
 
     Sensors draws one normal for y then two for the pressures at each sample from one Generator,
-    which is the same stream as n_samples x 3 normals in row order. The v and a columns are zero.
+    which is the same stream as n_samples x 3 normals in row order; columns :data:`NOISE_NAMES`
+    [m, Pa, Pa], scaled by ``y_noise`` and ``p_noise``.
     """
-    z = np.random.default_rng(seed).standard_normal((n_samples, 3))
-    out = np.zeros((n_samples, len(NOISE_NAMES)))
-    out[:, :3] = z * np.array([y_noise, p_noise, p_noise])
-    return out
+    z = np.random.default_rng(seed).standard_normal((n_samples, len(NOISE_NAMES)))
+    return z * np.array([y_noise, p_noise, p_noise])
+
+
+def sensor_inputs(sensors, n_samples: int) -> tuple[dict[str, float], np.ndarray | None]:
+    """This simulator's view of a ``harness.simulate.Sensors``: (keywords of :func:`default_inputs`,
+    noise array or None for ideal sensors); the ``Config.sensors`` to build with is ``sensors.kind``."""
+    kw = {"delay": int(sensors.delay)}
+    if sensors.kind == "ideal":
+        return kw, None
+    kw.update(y_quant=float(sensors.y_quant), p_offset=float(sensors.p_offset))
+    return kw, harness_noise(n_samples, sensors.seed, sensors.y_noise, sensors.p_noise)

@@ -1,4 +1,5 @@
-"""Monte-Carlo campaign: Dask results equal serial ones; resume skips rows; extension is deterministic."""
+"""Monte-Carlo campaign: Dask results equal serial ones; resume skips rows; extension is deterministic;
+the draws (plant spread with a physical V0, bench sensors) and the issue-11 acceptance criteria."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from harness import campaign
 
 N = 6
 DURATION = 3.5  # s: past the largest t_F (3 s), so every run has after-t_F metrics
-CFG = campaign.CampaignConfig(seed=2024, duration=DURATION)
+CFG = campaign.CampaignConfig(seed=2024, duration=DURATION)  # bench sensors (the default)
 
 
 def _same(a: list[dict], b: list[dict]) -> bool:
@@ -46,6 +47,62 @@ def test_draws_depend_on_seed_and_index_only() -> None:
     assert a != campaign.draw(campaign.CampaignConfig(seed=2025, duration=DURATION), 3, params)
     lo, hi = campaign.SPREAD_RANGES["phi_scale"]
     assert lo <= a.spread["phi_scale"] <= hi and a.t_F in campaign.T_F_CHOICES
+    assert list(a.spread) == list(campaign.fs.SPREAD_NAMES)
+
+
+def test_draw_ranges_and_physical_chamber_volume() -> None:
+    """V0 / S beyond the end stop for every draw (the former 0.9 V0 put 40 % inside the stroke);
+    noise scale, pressure offset and delay over their ranges; y_quant from [sensors]."""
+    params = campaign._params()
+    pl, sp = params.plant, params.sensors
+    specs = [campaign.draw(CFG, i, params) for i in range(2000)]
+    V0 = np.array([s.spread["V0"] for s in specs])
+    S = np.array([s.spread["S"] for s in specs])
+    assert np.all(V0 / S >= pl.y_stop + campaign.V0_STOP_MARGIN)
+    assert np.all(V0 <= campaign.V0_MAX_FACTOR * pl.V0)
+    assert (V0 / S).min() < pl.y_stop + 2e-3 and V0.max() > 1.09 * pl.V0  # the interval is used end to end
+    scale = np.array([s.noise_scale for s in specs])
+    assert scale.min() >= 0 and scale.max() <= campaign.NOISE_SCALE_MAX and scale.max() > 1.9 and scale.min() < 0.1
+    np.testing.assert_allclose([s.y_noise for s in specs], scale * sp.y_noise)
+    np.testing.assert_allclose([s.p_noise for s in specs], scale * sp.p_noise)
+    off = np.array([s.p_offset for s in specs])
+    assert off.min() >= -2e3 and off.max() <= 2e3 and off.min() < -1.9e3 and off.max() > 1.9e3
+    delay = np.array([s.delay for s in specs])
+    assert set(delay) == {0, 1} and 0.45 < delay.mean() < 0.55
+    assert all(s.y_quant == sp.y_quant for s in specs)
+    M = np.array([s.spread["M"] for s in specs]) / pl.M
+    assert M.min() >= 0.8 and M.max() <= 1.2  # the rest of the spread as before
+
+
+def test_bench_sensor_draws_are_applied_and_recorded(serial) -> None:
+    """The row records the sensor draw; the noise is Sensors.bench's stream for the row's seed."""
+    _, rows = serial
+    params = campaign._params()
+    n = CFG.sim_config(params.controller.Ts).n_samples
+    for r in rows:
+        spec = campaign.draw(CFG, r["index"], params)
+        for k in ("noise_scale", "y_noise", "y_quant", "p_noise", "p_offset", "delay", "noise_seed"):
+            assert r[k] == getattr(spec, k), k
+        p, noise = campaign.inputs(spec, 5e5, n, "bench", params)
+        P = dict(zip(campaign.fs.PARAM_NAMES, p, strict=True))
+        assert (P["y_quant"], P["p_offset"], P["delay"]) == (spec.y_quant, spec.p_offset, spec.delay)
+        sensors = campaign.bench_sensors(spec, params)
+        kw, ref_noise = campaign.fs.sensor_inputs(sensors, n)
+        np.testing.assert_array_equal(noise, ref_noise)
+        assert kw == {"delay": spec.delay, "y_quant": spec.y_quant, "p_offset": spec.p_offset}
+    assert {r["delay"] for r in rows} <= {0, 1}
+
+
+def test_ideal_sensors_apply_no_sensor_draw(tmp_path) -> None:
+    cfg = campaign.CampaignConfig(seed=2024, duration=DURATION, sensors="ideal")
+    rows = campaign.execute(cfg, 2, tmp_path, workers=0, progress=False)
+    params = campaign._params()
+    spec = campaign.draw(cfg, 0, params)
+    p, noise = campaign.inputs(spec, 5e5, 100, "ideal", params)
+    assert noise is None
+    for r in rows:
+        assert (r["y_noise"], r["p_noise"], r["p_offset"], r["delay"], r["y_quant"]) == (0.0, 0.0, 0.0, 0, 0.0)
+        assert np.isfinite(r["max_sigma_after_tF"])
 
 
 def test_dask_equals_serial(serial, tmp_path) -> None:
@@ -88,7 +145,7 @@ def test_other_config_refuses_the_same_folder(serial) -> None:
 
 def _metrics(**kw: float) -> dict[str, float]:
     m = {"sim_failure": 0.0, "n_sim_fail": 0.0, "t_sim_fail": float("nan"), "sim_fail_bits": 0.0, "n_nonfinite": 0.0,
-         "y_absmax": 0.04, "energy_u2": 1.0, "total_variation_u": 100.0, "max_sigma_after_tF": 1e-3}
+         "y_absmax": 0.04, "energy_u2": 1.0, "total_variation_u": 100.0, "max_sigma_after_tF": 0.5e-3}
     m.update(kw)
     return m
 
@@ -103,6 +160,50 @@ def test_classify_puts_simulator_failure_first() -> None:
     reason = campaign.classify(blown, y_max)
     assert reason.startswith("simulator failure:") and "RK4 step unstable" in reason and "5.166" in reason
     assert campaign.classify(_metrics(energy_u2=float("nan")), y_max).startswith("non-finite controller output")
+    # Issue 11's bound: 1 mm after t_F.
+    assert campaign.FAIL_MAX_SIGMA == 1e-3
+    assert campaign.classify(_metrics(max_sigma_after_tF=0.99e-3), y_max) == ""
+    assert campaign.classify(_metrics(max_sigma_after_tF=1.01e-3), y_max).startswith("max error after t_F")
+
+
+def _row(i: int, reason: str = "", **kw) -> dict:
+    r = {"index": i, "failed": bool(reason), "reason": reason, "n_nonfinite": 0.0, "noise_scale": 2.0 * i / 100,
+         "delay": i % 2, "max_sigma_after_tF": 0.5e-3, "t_F": 2.0, "reference": "sine"}
+    r.update(kw)
+    return r
+
+
+def test_acceptance_criteria_pass_and_fail() -> None:
+    """>= 99 % within 1 mm passes at 1 failure in 100 and fails at 2; any stroke, non-finite or
+    simulator failure fails its own line."""
+    ok = [_row(i) for i in range(99)] + [_row(99, "max error after t_F: 1.20 mm > 1 mm", max_sigma_after_tF=1.2e-3)]
+    res = campaign.criteria(ok)
+    assert [passed for _, passed, _ in res] == [True, True, True, True]
+    assert res[0][2] == "99 / 100 = 99.0 %"
+    two = ok[:98] + [_row(98, "beyond stroke: |y| reached 75.0 mm > 72 mm"), ok[99]]
+    assert [passed for _, passed, _ in campaign.criteria(two)] == [False, False, True, True]
+    bad = ok[:97] + [_row(97, "non-finite controller output: u was NaN or +/-Inf"),
+                     _row(98, "simulator failure: RK4 step unstable", n_nonfinite=3.0), ok[99]]
+    res = campaign.criteria(bad)
+    assert [passed for _, passed, _ in res] == [False, True, False, False]
+    assert res[2][2] == "2" and res[3][2] == "1"
+
+
+def test_summary_states_criteria_and_sensor_bins(serial) -> None:
+    _, rows = serial
+    text = campaign.summary_markdown(rows, CFG)
+    for label, passed, measured in campaign.criteria(rows):
+        assert f"- **{'PASS' if passed else 'FAIL'}**: {label}: measured {measured}" in text
+    assert ">= 99 % of the runs within 1 mm after t_F" in text
+    assert "Failure rate by noise scale" in text and "| [1.5, 2] |" in text and "Failure rate by delay" in text
+    failed = np.array([r["failed"] for r in rows])
+    for d in (0, 1):
+        mask = np.array([r["delay"] == d for r in rows])
+        if mask.any():
+            assert f"| {d} | {int(failed[mask].sum())} / {int(mask.sum())} (" in text
+    assert "V0 in [S (y_stop + 1 mm), 1.1 V0]" in text
+    assert "Failure rate by valve gain g" in text and "| [1.05, 1.1] |" in text
+    assert "p50" in text and "p99" in text
 
 
 def test_blown_up_run_is_a_simulator_failure(serial, monkeypatch) -> None:
@@ -133,6 +234,7 @@ def test_blown_up_run_is_a_simulator_failure(serial, monkeypatch) -> None:
     text = campaign.summary_markdown(rows, CFG)
     assert "| simulator failure | 2 |" in text and "| beyond stroke | 0 |" in text
     assert "#1:" in text and "#2:" in text
+    assert "Failed runs" in text and f"| 1 | {rows[1]['reference']} |" in text  # each failed run's draws listed
 
 
 def test_summary_lists_every_failure_category(serial) -> None:

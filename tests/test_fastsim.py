@@ -34,9 +34,14 @@ SWITCH_TOL = 1e-3  # V: far above the ~1e-6 V integration difference, far below 
 ISM_MIN_WINDOW = 0.3  # s
 DURATION = 4.0  # s
 ISM_DURATION = 1.5  # s: the agreement window ends near 1 s
-# Levant differentiator path with noise: same noise, same Euler steps; the differentiator's sign()
-# terms make it switch like ism, so it is compared over a short run only.
-LEVANT_DURATION = 1.0  # s
+# Bench sensors (noise, 1 um quantisation, offsets, delay), the same noise stream in both simulators:
+# equal until a quantisation decision flips (the two y differ by ~1e-10 m, so a flip needs a sample
+# within that of a rounding boundary). Measured (seed 7, default estimator 'eso', git 9f4e5c0): no flip
+# in 3 s, |dy| <= 3.1e-11 m (both cases below); over 10 s none for seed 7 (|dy| <= 1.2e-10 m, delay 0
+# and 1), for seed 11 the first at 5.04 s with delay 0 (|dy| 8.6e-7 m by 10 s after 1031 flipped samples).
+BENCH_DURATION = 3.0  # s
+BENCH_MIN_WINDOW = 1.0  # s: agreement must last at least this long before a flip
+BENCH_PRESSURE_BOUND = 1e-2  # Pa: measured pressures agree to (the plant difference) 3e-4 Pa
 # End-stop contact (stop spring 1e7 N/m switched on at |y| = y_stop, a discontinuity of the rhs) with
 # the 8-step contact integrator: measured 1.5e-6 m against CVODES over 0.45 s of contact.
 CONTACT_POSITION_BOUND = 5e-6  # m
@@ -48,17 +53,17 @@ def params():
     return load()
 
 
-def _pair(params, kind: str, valve: str, ref: sim.Reference, duration: float,
-          sensors: sim.Sensors | None = None, noise: np.ndarray | None = None):
+def _pair(params, kind: str, valve: str, ref: sim.Reference, duration: float, sensors: sim.Sensors | None = None):
+    """The reference run and the fast run of one experiment, with the same sensors (and noise stream)."""
     Ts = params.controller.Ts
     n = int(round(duration / Ts))
+    sensors = sensors or sim.Sensors()
     run = sim.simulate(params, sim.SymbolicController(params, kind), t_F=2.0, duration=duration, reference=ref,
                        valve=valve, sensors=sensors)
-    cfg = fs.Config(kind=kind, valve=valve, sensors="ideal" if sensors is None else "levant", n_samples=n,
-                    decimation=1)
+    kw, noise = fs.sensor_inputs(sensors, n)
+    cfg = fs.Config(kind=kind, valve=valve, sensors=sensors.kind, n_samples=n, decimation=1)
     p = fs.default_inputs(params, t_F=2.0, ref_amp=ref.amp, ref_omega=ref.omega, ref_offset=ref.offset,
-                          p0=sim.leak_equilibrium(params, valve), L=sensors.L if sensors else 2000.0,
-                          y_quant=sensors.y_quant if sensors else 0.0)
+                          p0=sim.leak_equilibrium(params, valve), **kw)
     return run, fs.FastSim.load(params, cfg).run(p, noise)
 
 
@@ -96,20 +101,97 @@ def test_ism_matches_reference_until_switching_diverges(params, refname: str) ->
     assert dy < POSITION_BOUND, f"ism/{refname}: max |dy| = {dy:.3g} m on [0, {k_end * 1e-3:.3f}) s"
 
 
-def test_levant_sensors_match_reference(params) -> None:
-    """Same noise, same quantisation and Euler steps: equal until a sign()/rounding decision flips."""
+def test_harness_noise_is_the_sensors_stream() -> None:
+    """fs.harness_noise reproduces what Sensors(kind='bench', seed=s) adds, bit for bit."""
+    n, seed, y_noise, p_noise = 400, 123, 0.7e-6, 650.0
+    sensors = sim.Sensors(kind="bench", y_noise=y_noise, p_noise=p_noise, seed=seed)
+    x = np.array([4e5, 5e5, 0.01, 0.02])
+    drawn = np.array([sensors.measure(x, 0.0) for _ in range(n)])
+    noise = fs.harness_noise(n, seed, y_noise, p_noise)
+    assert noise.shape == (n, len(fs.NOISE_NAMES))
+    np.testing.assert_array_equal(drawn[:, 3], x[3] + noise[:, 0])
+    np.testing.assert_array_equal(drawn[:, 0], x[0] + noise[:, 1])
+    np.testing.assert_array_equal(drawn[:, 1], x[1] + noise[:, 2])
+    assert np.isnan(drawn[:, 2]).all() and np.isnan(drawn[:, 4]).all()
+    assert not np.array_equal(noise, fs.harness_noise(n, seed + 1, y_noise, p_noise))
+
+
+BENCH_CASES = [  # (delay, noise scale, pressure offset [Pa])
+    (0, 1.0, 0.0),
+    (1, 2.0, 1500.0),
+]
+
+
+@pytest.mark.parametrize(("delay", "scale", "p_offset"), BENCH_CASES)
+def test_bench_sensors_match_reference(params, delay: int, scale: float, p_offset: float) -> None:
+    """Matched plant (poly valve, Table I), default controller and estimator, Sensors.bench with the
+    same noise stream: the fast simulator reads what the reference reads and the positions agree
+    within POSITION_BOUND until a quantisation decision flips (which must not come before
+    BENCH_MIN_WINDOW)."""
+    assert params.estimator.kind != "measured"  # bench sensors have no v or a
     Ts = params.controller.Ts
-    n = int(round(LEVANT_DURATION / Ts))
-    sensors = sim.Sensors(ideal=False, y_noise=1e-6, y_quant=1e-6, p_noise=100.0, L=2000.0, seed=7)
-    noise = fs.harness_noise(n, 7, 1e-6, 100.0)
-    run, fast = _pair(params, "proposed", "poly", sim.SINE, LEVANT_DURATION, sensors=sensors, noise=noise)
-    i_a = fs.rec_names().index("m_" + control_law.MEAS_NAMES[4])
-    a_fast, a_ref = fast.rec[:, i_a], run.meas[:, 4]
-    differ = np.abs(a_fast - a_ref) > 1e-6 * (1.0 + np.abs(a_ref))
-    k_end = int(np.argmax(differ)) if differ.any() else n
-    assert k_end * Ts >= ISM_MIN_WINDOW, f"levant: estimates differ from t = {k_end * Ts:.3f} s"
+    n = int(round(BENCH_DURATION / Ts))
+    sensors = sim.Sensors.bench(params, scale=scale, seed=7, delay=delay, p_offset=p_offset)
+    assert sensors.y_quant > 0 and sensors.y_noise > 0 and sensors.p_noise > 0
+    run, fast = _pair(params, "proposed", "poly", sim.SINE, BENCH_DURATION, sensors=sensors)
+    m = {name: fast.r("m_" + name) for name in control_law.MEAS_NAMES}
+    assert np.isnan(m["v"]).all() and np.isnan(m["a"]).all()  # no velocity or acceleration sensor
+    assert np.isnan(run.meas[:, 2]).all() and np.isnan(run.meas[:, 4]).all()
+    iy = control_law.MEAS_NAMES.index("y")
+    flip = np.abs(m["y"] - run.meas[:, iy]) > 0.5 * sensors.y_quant
+    k_end = int(np.argmax(flip)) if flip.any() else n
+    window = k_end * Ts
+    assert window >= BENCH_MIN_WINDOW, f"delay {delay}: quantised y differs from t = {window:.3f} s"
+    np.testing.assert_array_equal(m["y"][:k_end], run.meas[:k_end, iy])  # same quantisation decisions
+    for i in (0, 1):
+        dp = np.max(np.abs(m[control_law.MEAS_NAMES[i]][:k_end] - run.meas[:k_end, i]))
+        assert dp < BENCH_PRESSURE_BOUND, f"{control_law.MEAS_NAMES[i]}: {dp:.3g} Pa"
     dy = np.max(np.abs(fast.y[:k_end] - run.x[:k_end, 3]))
-    assert dy < POSITION_BOUND, f"levant: max |dy| = {dy:.3g} m on [0, {k_end * Ts:.3f}) s"
+    assert dy < POSITION_BOUND, f"bench, delay {delay}: max |dy| = {dy:.3g} m on [0, {window:.3f}) s"
+    assert not fast.sim_failed
+
+
+def test_delay_line_reads_the_sample_of_k_minus_delay(params) -> None:
+    """The controller at sample k reads the sensor sample of k - delay (the first one until then),
+    checked on the fast run's own records: bench (quantised y, offset pressures) and ideal sensors."""
+    Ts = params.controller.Ts
+    n = int(round(BENCH_DURATION / Ts))
+    sensors = sim.Sensors.bench(params, scale=1.0, seed=3, delay=1, p_offset=2000.0)
+    kw, noise = fs.sensor_inputs(sensors, n)
+    fsim = fs.FastSim.load(params, fs.Config(sensors="bench", valve="poly", n_samples=n, decimation=1))
+    p0 = sim.leak_equilibrium(params, "poly")
+    r = fsim.run(fs.default_inputs(params, p0=p0, **kw), noise)
+    q, off = sensors.y_quant, sensors.p_offset
+    y_s = q * np.round((r.y + noise[:, 0]) / q)  # the sensor samples
+    pN_s, pP_s = r.r("p_N") + noise[:, 1] - off, r.r("p_P") + noise[:, 2] + off
+    for name, sample in (("y", y_s), ("p_N", pN_s), ("p_P", pP_s)):
+        got = r.r("m_" + name)
+        np.testing.assert_allclose(got[1:], sample[:-1], rtol=0, atol=1e-9 if name != "y" else 0.0, err_msg=name)
+        assert got[0] == pytest.approx(sample[0], abs=1e-9), name  # the first sample, repeated
+    r0 = fsim.run(fs.default_inputs(params, p0=p0, **{**kw, "delay": 0}), noise)
+    np.testing.assert_array_equal(r0.r("m_y"), q * np.round((r0.y + noise[:, 0]) / q))
+    assert not np.array_equal(r0.y, r.y)  # the delay changes the closed loop
+    n_ideal = int(round(DURATION / Ts))  # the library of test_proposed_matches_reference
+    ideal = fs.FastSim.load(params, fs.Config(sensors="ideal", valve="poly", n_samples=n_ideal, decimation=1))
+    ri = ideal.run(fs.default_inputs(params, p0=p0, delay=1))
+    for name in ("p_N", "p_P", "v", "y"):
+        got = ri.r("m_" + name)
+        np.testing.assert_array_equal(got[1:], ri.r(name)[:-1], err_msg=name)
+        assert got[0] == ri.r(name)[0]
+    with pytest.raises(ValueError, match="delay"):
+        fsim.run(fs.default_inputs(params, delay=2), noise)  # beyond Config.max_delay = 1
+    with pytest.raises(ValueError, match="delay"):
+        fsim.run(fs.default_inputs(params, delay=0.5), noise)
+
+
+def test_sensor_kinds_are_those_of_the_reference(params) -> None:
+    assert fs.SENSOR_KINDS == sim.SENSOR_KINDS
+    for old in ("noisy", "levant"):
+        with pytest.raises(ValueError, match="sensors"):
+            fs.Config(sensors=old)
+    measured = dataclasses.replace(params, estimator=dataclasses.replace(params.estimator, kind="measured"))
+    with pytest.raises(ValueError, match="measured"):
+        fs.build(measured, fs.Config(sensors="bench", n_samples=10, decimation=1))
 
 
 def test_runtime_inputs_change_the_run(params) -> None:
