@@ -218,9 +218,8 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # After a fallback the estimator's prior is stale by the gap (it was held): restart it from
     # the measured position, as at init (the proposed law re-plans in recovery anyway).
     restart = mode > 0.5 * (MODE_RECOVERY + MODE_RESTART)
-    xe = state[11:11 + estimator.N_STATE]
-    if ep.kind != "measured":
-        xe = ca.if_else(restart, estimator.initial(ep.kind, meas[3]), xe)
+    xe_held = state[11:11 + estimator.N_STATE]
+    xe = ca.if_else(restart, estimator.initial(ep.kind, meas[3]), xe_held) if ep.kind != "measured" else xe_held
     est = estimator.correct(ep.kind, ep, Ts, xe, meas[3], meas[2], meas[4])
     x = ca.vertcat(meas[0], meas[1], est.v, est.y)
     xs = ca.vertcat(est.y - ref[0], est.v - ref[1], est.a - ref[2])
@@ -313,7 +312,7 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     fallback_mode = MODE_RESTART if kind == "proposed" else MODE_PLAN
     delta_held = state[1:4] if kind == "proposed" else delta_next  # [18]: as specified before recovery existed
     held = ca.vertcat(k_next, delta_held, state[4:6], 0.0, N_F, state[8:10], fallback_mode,
-                      estimator.hold(ep.kind, Ts, xe))
+                      estimator.hold(ep.kind, Ts, xe_held))
     state_next = ca.if_else(ok, good_next, held)
     u_out = ca.if_else(ok, u, 0.0)
     status = guard.bits + _bits(

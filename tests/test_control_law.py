@@ -372,9 +372,24 @@ def test_eso_estimate_equal_to_a_consistent_prior(pb: Params, ctl_b: dict[str, c
     chain = nominal.chain(3, np.diag(pb.controller.Q_diag))
     np.testing.assert_allclose(d[DIAG["u_n"]], -(chain.B.T @ chain.M) @ xs + 0.3, rtol=1e-12)
     # The next prior: the chain moved over Ts with the known jerk Psi + Phi u (+ y_ref''', which Psi excludes).
+    # Its part linear in the estimate is taken at the predicted prior (design.estimator.propagate):
+    # x+ = z + Bd (c z) / (1 - c Bd), z = Ad x + Bd (j - c x), c = dj/d(y, v, a), here by central
+    # differences of the spec's closed forms (eq. (3) with a, and Phi).
     Ad, Bd = chain_closed_form(Ts)
     jerk = d[DIAG["Phi"]] * u + d[DIAG["Psi"]] + REF[3]
-    np.testing.assert_allclose(nxt[EST], Ad @ np.array([Y_B, V_B, A_B, W_B, DW_B]) + Bd * jerk, rtol=1e-12)
+
+    def j_cf(yva: np.ndarray) -> float:
+        Xc = np.array([*P_NP_B, yva[1], yva[0]])
+        return float(closed_form_psi_accel(pb, Xc, yva[2])) + phi_cf(pb, Xc, 1.0) * u
+
+    at, h = np.array([Y_B, V_B, A_B]), np.array([1e-6, 1e-4, 1e-2])
+    grad = np.array([(j_cf(at + h[i] * np.eye(3)[i]) - j_cf(at - h[i] * np.eye(3)[i])) / (2 * h[i]) for i in range(3)])
+    assert grad[1] < 0 and grad[2] < 0  # the pneumatic spring and the damping, so 1 - c Bd >= 1
+    cvec = np.concatenate([grad, [0.0, 0.0]])
+    xh = np.array([Y_B, V_B, A_B, W_B, DW_B])
+    z = Ad @ xh + Bd * (jerk - cvec @ xh)
+    # Difference quotients of smooth closed forms: ~1e-9 relative on c, far less on the prior.
+    np.testing.assert_allclose(nxt[EST], z + Bd * (cvec @ z) / (1.0 - cvec @ Bd), rtol=1e-9, atol=1e-12)
     # v and a are neither checked nor used: any value gives the same sample, bit for bit.
     for v, a in ((0.0, 0.0), (1e300, -np.inf), (-7.0, 3e4)):
         u2, nxt2, d2 = step(c, x, bench_meas(v, a))
@@ -411,14 +426,23 @@ def test_eso_init(pb: Params, ctl_b: dict[str, cl.Controller]) -> None:
     assert int(status) & cl.STATUS_MEAS_NONFINITE and int(status) & cl.STATUS_FALLBACK
 
 
-def test_eso_fallback_coasts_on_the_kinematic_prediction(pb: Params, ctl_b: dict[str, cl.Controller]) -> None:
-    # A bad read field (y): 0 V, the estimator prior advances by the chain alone (no jerk, no correction).
-    Ad, _ = chain_closed_form(pb.controller.Ts)
+def test_eso_fallback_holds_then_restarts_from_the_measurement(pb: Params, ctl_b: dict[str, cl.Controller]) -> None:
+    # A bad read field (y): 0 V and the estimator prior held as it was (coasting on a stale a and w
+    # drifted 35 mm in a 0.2 s drop-out). The proposed law's next good sample restarts it from the
+    # measured y at rest, as init does; [18] continues from the held prior.
+    K = estimator.eso_gain(pb.estimator, pb.controller.Ts)
     for kind in ("proposed", "ism"):
         x = eso_state(pb)
         u, nxt, d = step(ctl_b[kind], x, bench_meas(y=np.inf))
         assert u == 0.0 and status_of(d) & cl.STATUS_FALLBACK and status_of(d) & cl.STATUS_MEAS_NONFINITE
-        np.testing.assert_allclose(nxt[EST], Ad @ x[EST], rtol=1e-12)
+        np.testing.assert_array_equal(nxt[EST], x[EST])
+        _, _, d2 = step(ctl_b[kind], nxt, bench_meas(y=Y_B + 1e-3))
+        got = d2[[DIAG["sigma"], DIAG["dsigma"], DIAG["ddsigma"]]] + REF[:3]
+        if kind == "proposed":
+            assert nxt[IDX["mode"]] == 2.0
+            np.testing.assert_allclose(got, [Y_B + 1e-3, 0.0, 0.0], rtol=1e-12, atol=1e-15)  # at rest, no innovation
+        else:
+            np.testing.assert_allclose(got, x[EST][:3] + K[:3] * 1e-3, rtol=1e-12)  # filter form from the held prior
 
 
 @pytest.mark.parametrize("t_F_in,t_F_used,clamped", [(50.0, None, True), (-1.0, 0.05, True), (3.0, 3.0, False)])

@@ -12,7 +12,6 @@ y and the pressures), so it reads p_N, p_P, y only, and bad v or a must not rais
 
 from __future__ import annotations
 
-import math
 import shutil
 import subprocess
 from pathlib import Path
@@ -32,7 +31,7 @@ G = P.guard
 NX = len(cl.STATE_NAMES)
 _I = {n: i for i, n in enumerate(cl.STATE_NAMES)}
 HELD = [_I["s_mem"], _I["v1"], _I["z_prev"], _I["y_ref_prev"]]
-EST = slice(_I["y_hat"], _I["dw_hat"] + 1)  # the estimator's prior: coasts on the kinematic chain in a fallback
+EST = slice(_I["y_hat"], _I["dw_hat"] + 1)  # the estimator's prior: held in a fallback
 READ = cl.measured_fields(P)  # indices into MEAS_NAMES the configured step reads
 U_PREV, MODE = _I["u_prev"], _I["mode"]
 BATCH = 1000  # records per hypothesis example
@@ -89,13 +88,6 @@ def expected_faults(meas: np.ndarray, ref: np.ndarray) -> int:
     return bits
 
 
-def chain_transition(Ts: float) -> np.ndarray:
-    """The estimator chain [y, v, a, w, dw] over one sample without input: Ad[i, j] = Ts^(j-i) / (j-i)!."""
-    n = EST.stop - EST.start
-    return np.array([[Ts ** (j - i) / math.factorial(j - i) if j >= i else 0.0 for j in range(n)] for i in range(n)])
-
-
-AD = chain_transition(P.controller.Ts)
 
 
 def good_sample(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -162,9 +154,7 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
             assert u[k] == 0.0
             prev = x[k - 1]
             np.testing.assert_array_equal(x[k, HELD], prev[HELD])  # observer and y_ref held
-            if P.estimator.kind != "measured":  # the estimator coasts: kinematic prediction, no correction
-                np.testing.assert_allclose(x[k, EST], AD @ prev[EST], rtol=1e-12,
-                                           atol=1e-12 * float(np.abs(AD) @ np.abs(prev[EST]) @ np.ones(5)))
+            np.testing.assert_array_equal(x[k, EST], prev[EST])  # the estimator is held (design.estimator.hold)
             assert x[k, U_PREV] == 0.0
             assert x[k, MODE] == (0.0 if ism else 2.0)  # the proposed law resumes in recovery
         assert x[k, 0] <= cl.K_CLAMP and x[k, 0] == np.floor(x[k, 0])  # an integer count
