@@ -171,23 +171,24 @@ class Sensors:
 
 
 @lru_cache(maxsize=16)
-def _plant(params: Params, valve: str, force: Force) -> tuple[ca.Function, ca.Function]:
+def _plant(params: Params, valve: str, force: Force,
+           spread: tuple[tuple[str, float], ...] = ()) -> tuple[ca.Function, ca.Function]:
     x = ca.SX.sym("x", 4)
     p = ca.SX.sym("p", 2)  # [u, t_k]
     tau = ca.SX.sym("tau")
-    rhs = truth_rhs(params, x, p[0], force.sx(p[1] + tau), valve)
+    rhs = truth_rhs(params, x, p[0], force.sx(p[1] + tau), valve, spread=dict(spread))
     opts = {"reltol": RTOL, "abstol": ATOL, "max_num_steps": 100000}
     integ = ca.integrator("plant", "cvodes", {"x": x, "p": p, "t": tau, "ode": rhs}, 0.0, params.controller.Ts, opts)
     F = ca.SX.sym("F")
     u = ca.SX.sym("u")
-    accel = ca.Function("accel", [x, u, F], [truth_rhs(params, x, u, F, valve)[2]])
+    accel = ca.Function("accel", [x, u, F], [truth_rhs(params, x, u, F, valve, spread=dict(spread))[2]])
     return integ, accel
 
 
-def leak_equilibrium(params: Params, valve: str) -> float:
+def leak_equilibrium(params: Params, valve: str, spread: dict[str, float] | None = None) -> float:
     """Chamber pressure [Pa] at which the truth valve's flow at u = 0 vanishes."""
     x = ca.SX.sym("x", 4)
-    f = ca.Function("dp", [x], [truth_rhs(params, x, 0.0, 0.0, valve)[1]])
+    f = ca.Function("dp", [x], [truth_rhs(params, x, 0.0, 0.0, valve, spread=spread)[1]])
     return float(brentq(lambda p: float(f([p, p, 0.0, 0.0])), 2e5, 6.99e5, xtol=1e-9))
 
 
@@ -213,11 +214,14 @@ class Run:
 def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration: float,
              reference: Callable[[float], np.ndarray] = SINE, force: Force = PAPER_FORCE,
              valve: str = "poly", sensors: Sensors | None = None, label: str = "",
-             progress: bool = False, fault: Callable[[int, np.ndarray], np.ndarray] | None = None) -> Run:
+             progress: bool = False, fault: Callable[[int, np.ndarray], np.ndarray] | None = None,
+             spread: dict[str, float] | None = None) -> Run:
     """Run the closed loop from rest at the leak equilibrium for ``duration`` seconds.
 
     ``fault(k, meas)`` (optional) returns the measurement the controller sees at
-    sample k: stuck or dropped sensors, noise bursts, stale samples.
+    sample k: stuck or dropped sensors, noise bursts, stale samples. ``spread``
+    (optional) changes the truth plant only (design.plant.truth_rhs: M, b_v, V0, S, T,
+    phi_scale, psi_scale), for robustness studies.
     """
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration = {duration!r} s: allowed range is (0, inf)")
@@ -225,12 +229,13 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
         raise ValueError(f"t_F = {t_F!r} s: allowed range is (0, inf)")
     Ts = params.controller.Ts
     n = int(round(duration / Ts))
-    integ, accel = _plant(params, valve, force)
+    spread_key = tuple(sorted((spread or {}).items()))
+    integ, accel = _plant(params, valve, force, spread_key)
     sensors = sensors or Sensors()
     if sensors.kind == "bench" and params.estimator.kind == "measured":
         raise ValueError("sensors.kind = 'bench' has no velocity or acceleration sensor: estimator.kind = 'measured' "
                          "needs sensors 'ideal' (an accelerometer); choose estimator 'levant' or 'eso'")
-    p0 = leak_equilibrium(params, valve)
+    p0 = leak_equilibrium(params, valve, spread)
     x = np.array([p0, p0, 0.0, 0.0])
     sensors.reset()
     rec_x, rec_m, rec_r, rec_u, rec_d = (np.zeros((n, k)) for k in (4, 5, 4, 1, len(control_law.DIAG_NAMES)))
