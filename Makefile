@@ -38,9 +38,13 @@ fit: venv
 tune: venv
 	$(PYTHON) -m harness.tune
 
-## report: the paper's experiments (figures + metrics table) with the symbolic controller; report-c uses the C one
+## report: the paper's experiments on bench and ideal sensors (figures, metrics, gain study) and the issue-11
+## targets, symbolic controller, into docs/; report-c runs the compiled one into report/c
 report: venv
-	$(PYTHON) -m harness.experiments --out report --controller symbolic
+	mkdir -p docs/figures
+	$(PYTHON) -m harness.experiments --out docs --sensors bench
+	$(PYTHON) -m harness.experiments --out docs --sensors ideal
+	$(PYTHON) -m harness.experiments --out docs --acceptance --duration 10
 
 report-c: venv codegen
 	$(PYTHON) -m harness.experiments --out report/c --controller c

@@ -108,9 +108,12 @@ def render(params: Params, with_sil: bool = True) -> str:
     for fig in sorted((DOCS / "figures").glob("*.png")):
         out.append(f"![{fig.stem}](figures/{fig.name})")
         out.append("")
-    for name, what in (("metrics.md", "paper experiments: metrics"), ("gains.md", "observer gain study"),
-                       ("target_report.md", "Cortex-M4F size and stack"), ("misra_report.md", "MISRA C check"),
-                       ("campaign_summary.md", "Monte-Carlo campaign")):
+    for name, what in (("metrics_bench.md", "paper experiments, bench sensors: metrics"),
+                       ("metrics_ideal.md", "paper experiments, ideal sensors: metrics"),
+                       ("acceptance.md", "bench-sensor targets (issue 11)"), ("gains.md", "observer gain study"),
+                       ("tune.md", "design sweep (make tune)"), ("target_report.md", "Cortex-M4F size and stack"),
+                       ("pil_report.md", "processor-in-the-loop on an emulated Cortex-M4F"),
+                       ("misra_report.md", "MISRA C check"), ("campaign_summary.md", "Monte-Carlo campaign")):
         if (DOCS / name).exists():
             out.append(f"- [{what}]({name})")
     return "\n".join(out) + "\n"

@@ -176,15 +176,18 @@ def table_rows(params: Params, runs: dict[Case, Run]) -> list[dict[str, str]]:
     return rows
 
 
-def write_tables(rows: list[dict[str, str]], out: Path, note: str) -> None:
-    with (out / "metrics.csv").open("w", newline="") as fh:
+def write_tables(rows: list[dict[str, str]], out: Path, note: str, sensors: str) -> Path:
+    """Write metrics_<sensors>.csv and .md; return the .md path."""
+    with (out / f"metrics_{sensors}.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=COLUMNS)
         w.writeheader()
         w.writerows(rows)
     lines = [f"# Paper experiments: metrics\n\n{note}\n", "| " + " | ".join(COLUMNS) + " |",
              "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(r[c] for c in COLUMNS) + " |" for r in rows]
-    (out / "metrics.md").write_text("\n".join(lines) + "\n")
+    md = out / f"metrics_{sensors}.md"
+    md.write_text("\n".join(lines) + "\n")
+    return md
 
 
 GAIN_VARIANTS = (
@@ -355,11 +358,12 @@ def main(argv: list[str] | None = None) -> int:
             f"k1 = {p.controller.k1:g}, k2 = {p.controller.k2:g}, observer {p.controller.observer}, "
             f"z extrapolation {p.controller.z_extrapolation:g}, K_ism = {p.controller.K_ism:g}.")
     rows = table_rows(p, runs)
-    write_tables(rows, args.out, note)
-    for path in _plots(runs, args.out, args.controller, args.sensors):
+    md = write_tables(rows, args.out, note, args.sensors)
+    figs = args.out / "figures" if (args.out / "figures").is_dir() else args.out
+    for path in _plots(runs, figs, args.controller, args.sensors):
         report(f"wrote {path}")
-    report(f"wrote {args.out / 'metrics.md'} and {args.out / 'metrics.csv'}")
-    print((args.out / "metrics.md").read_text())
+    report(f"wrote {md} and {md.with_suffix('.csv')}")
+    print(md.read_text())
     if args.controller == "symbolic" and args.sensors == "ideal" and args.profile is None:
         paper = params_mod.load(args.params, profile="paper")
         print(gain_study(paper, p, args.out, min(args.duration, 10.0)))
