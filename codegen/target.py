@@ -301,6 +301,22 @@ def _sources_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def _pil_lines() -> list[str]:
+    """The instruction counts of the last `make pil` (docs/pil_report.md), next to size and stack."""
+    pil = ROOT / "docs" / "pil_report.md"
+    if not pil.exists():
+        return ["## Instructions per step", "", "_Run `make pil` (processor-in-the-loop on QEMU) for them._", ""]
+    text = pil.read_text().splitlines()
+    head = next((i for i, ln in enumerate(text) if ln.startswith("| build | normal path")), None)
+    if head is None:
+        return []
+    rows = [ln for ln in text[head:] if ln.startswith("|")]
+    rows = rows[:next((i for i, ln in enumerate(rows) if i > 1 and not ln.startswith("| ")), len(rows))]
+    return ["## Instructions per step (from `make pil`, docs/pil_report.md)", "",
+            "Counted by QEMU (`-icount shift=0`) on the emulated Cortex-M4F: instructions, not cycles; the "
+            "times are an estimate at one instruction per cycle, a lower bound.", "", *rows, ""]
+
+
 def report(results: list[Result], accuracy: object | None = None) -> str:
     """The docs/target_report.md text (``accuracy``: a codegen.single.Accuracy, optional)."""
     lines = ["# Embedded target: ARM Cortex-M4F", "",
@@ -318,7 +334,7 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              "largest sum of frames along a call chain from the entry point: own functions (the CasADi kernel "
              "function when GCC does not inline it) from the .su file, library callees (libgcc, newlib: no .su "
              "files) from their prologues in the linked image.", "",
-             *_accuracy_lines(accuracy),
+             *_accuracy_lines(accuracy), *_pil_lines(),
              "## Worst-case call chains", ""]
     for r in results:
         for e in ENTRIES:
