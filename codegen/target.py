@@ -310,8 +310,8 @@ def _pil_lines() -> list[str]:
     head = next((i for i, ln in enumerate(text) if ln.startswith("| build | normal path")), None)
     if head is None:
         return []
-    rows = [ln for ln in text[head:] if ln.startswith("|")]
-    rows = rows[:next((i for i, ln in enumerate(rows) if i > 1 and not ln.startswith("| ")), len(rows))]
+    end = next((i for i in range(head, len(text)) if not text[i].startswith("|")), len(text))
+    rows = text[head:end]  # the table only: it ends at the first line that is not a row
     return ["## Instructions per step (from `make pil`, docs/pil_report.md)", "",
             "Counted by QEMU (`-icount shift=0`) on the emulated Cortex-M4F: instructions, not cycles; the "
             "times are an estimate at one instruction per cycle, a lower bound.", "", *rows, ""]
