@@ -156,8 +156,8 @@ def test_long_saturation_force_beyond_capacity(profile: str | None) -> None:
                  reference=SINE, force=force)
     st = status_bits(r)
     assert np.any(st & cl.STATUS_CONTACT)  # it reached an end stop
-    # Measured: default 0.18 s saturated, 0.10 s fallback (p_P compressed beyond guard.p_hi = 9 bar),
-    # 0.03 s on the stop, back under 1 mm 1.48 s after the last of them; accelerometer design 0.34 /
+    # Measured: default 0.25 s saturated, 0.10 s fallback (p_P compressed beyond guard.p_hi = 9 bar),
+    # 0.04 s on the stop, back under 1 mm 1.36 s after the last of them; accelerometer design 0.34 /
     # 0.32 / 0.83 s, 1.05 s. 0.25 s of the three still means the valve could not hold the carriage.
     _recovered_after_saturation(r, min_abnormal=0.25)
 
