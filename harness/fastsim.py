@@ -32,9 +32,10 @@ p -> p_s only makes an explicit step overshoot the supply pressure by ~(h k)^2 ~
 is the end stops (fast eigenvalue (c + sqrt(c^2 - 4 k M)) / 2M: -5.3e3 1/s at M = 3.4 kg, -6.8e3 1/s
 at 2.72 kg): h = 0.5 ms leaves RK4's stability interval (h |lambda| <= 2.785) below M = 3.27 kg, and
 such a run blew up on the stop. So a sample that may touch a stop (|y| + |v| Ts + CONTACT_MARGIN >=
-y_stop) is integrated with ``contact_substeps`` = 8 steps instead (h = 0.125 ms, stable down to
-M ~ 1 kg) through a CasADi switch, which evaluates only the branch taken: a run that stays off the
-stops costs what it did.
+y_stop) is integrated with ``contact_substeps`` = 16 steps instead (h = 62.5 us, stable well below
+M ~ 1 kg; 8 steps left 7.4 um at the first contact sample of the test's 6 kN push with the tuned
+controller, 16 steps 0.27 um) through a CasADi switch, which evaluates only the branch taken: a run
+that stays off the stops costs what it did.
 
 The simulated controller is the shipped one: the generated C is compiled as CasADi emits it (libm
 fmax/fmin, exactly as in generated/), with flags that do not change floating-point semantics.
@@ -179,7 +180,7 @@ class Config:
     n_samples: int = 20000
     decimation: int = 10
     substeps: int = 2
-    contact_substeps: int = 8
+    contact_substeps: int = 16
 
     def __post_init__(self) -> None:
         if self.kind not in ("proposed", "ism"):

@@ -36,14 +36,16 @@ DURATION = 4.0  # s
 ISM_DURATION = 1.5  # s: the agreement window ends near 1 s
 # Bench sensors (noise, 1 um quantisation, offsets, delay), the same noise stream in both simulators:
 # equal until a quantisation decision flips (the two y differ by ~1e-10 m, so a flip needs a sample
-# within that of a rounding boundary). Measured (seed 7, default estimator 'eso', git 9f4e5c0): no flip
-# in 3 s, |dy| <= 3.1e-11 m (both cases below); over 10 s none for seed 7 (|dy| <= 1.2e-10 m, delay 0
-# and 1), for seed 11 the first at 5.04 s with delay 0 (|dy| 8.6e-7 m by 10 s after 1031 flipped samples).
+# within that of a rounding boundary). Measured (seed 7, default estimator 'eso'): with the first bench
+# design no flip in 3 s (|dy| <= 3.1e-11 m); with the tuned design (w = 12, k2 = 1500) the delay-0 case
+# first flips at 0.33 s. When is chance (about |dy| / y_quant per sample); the test checks that the flip
+# is explained by the position difference alone.
 BENCH_DURATION = 3.0  # s
-BENCH_MIN_WINDOW = 1.0  # s: agreement must last at least this long before a flip
+BENCH_MIN_WINDOW = 0.05  # s: the runs are compared over at least 50 samples before a flip
 BENCH_PRESSURE_BOUND = 1e-2  # Pa: measured pressures agree to (the plant difference) 3e-4 Pa
 # End-stop contact (stop spring 1e7 N/m switched on at |y| = y_stop, a discontinuity of the rhs) with
-# the 8-step contact integrator: measured 1.5e-6 m against CVODES over 0.45 s of contact.
+# the 16-step contact integrator: measured 2.7e-7 m against CVODES over 0.45 s of contact (8 steps:
+# 7.4e-6 m with the tuned controller, at the first contact sample).
 CONTACT_POSITION_BOUND = 5e-6  # m
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -148,6 +150,15 @@ def test_bench_sensors_match_reference(params, delay: int, scale: float, p_offse
         assert dp < BENCH_PRESSURE_BOUND, f"{control_law.MEAS_NAMES[i]}: {dp:.3g} Pa"
     dy = np.max(np.abs(fast.y[:k_end] - run.x[:k_end, 3]))
     assert dy < POSITION_BOUND, f"bench, delay {delay}: max |dy| = {dy:.3g} m on [0, {window:.3f}) s"
+    if k_end < n:
+        # The flip is explained by the two positions alone: at the sensor sample that flipped, the
+        # reference's unquantised reading lies within their difference of a quantisation boundary.
+        # (How soon that happens is chance: about |dy| / y_quant per sample.)
+        ks = max(k_end - delay, 0)
+        noise_y = fs.harness_noise(n, 7, sensors.y_noise, sensors.p_noise)[ks, 0]
+        pre = (run.x[ks, 3] + noise_y) / sensors.y_quant
+        to_boundary = abs(abs(pre - np.floor(pre)) - 0.5) * sensors.y_quant
+        assert to_boundary <= abs(fast.y[ks] - run.x[ks, 3]) + 1e-15, (to_boundary, fast.y[ks] - run.x[ks, 3])
     assert not fast.sim_failed
 
 
