@@ -28,7 +28,8 @@ TRACE = {
             "x_s(0) -> nominal.delta0_sx (sampled plan in delta(t_F), binary powering) -> observer/ISM memory",
     "proposed": "design.control_law._step(kind='proposed'): validate -> nominal.nominal_control (eq. 14) -> "
                 "estimator.correct/propagate -> observer.correct/predict (implicit super-twisting, eqs. 9-11, 15) "
-                "-> Phi, Psi from design.derived (design.lie on design.plant.actuator) -> u = (u_tilde - Psi)/Phi (eq. 4), saturation",
+                "-> Phi, Psi from design.derived (design.lie on design.plant.actuator) "
+                "-> u = (u_tilde - Psi)/Phi (eq. 4), saturation",
     "ism": "design.control_law._step(kind='ism'): validate -> nominal.nominal_control (eq. 14) -> "
            "u_d = -K sign(s_ism) (reference [18]) -> Phi, Psi from design.derived -> eq. (4), saturation",
 }
