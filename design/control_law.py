@@ -221,7 +221,6 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     xe_held = state[11:11 + estimator.N_STATE]
     xe = ca.if_else(restart, estimator.initial(ep.kind, meas[3]), xe_held) if ep.kind != "measured" else xe_held
     est = estimator.correct(ep.kind, ep, Ts, xe, meas[3], meas[2], meas[4])
-    x = ca.vertcat(meas[0], meas[1], est.v, est.y)
     xs = ca.vertcat(est.y - ref[0], est.v - ref[1], est.a - ref[2])
     s = xs[2]  # s = G x_s = sigma''
     jump = ca.logic_and(ok, ca.fabs(ref[0] - state[9] - Ts * ref[1]) > params.guard.ref_jump)
@@ -270,11 +269,18 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # The polynomials were fitted and Phi certified on the operating domain only; the guard
     # admits more (0.3-9 bar, 75 mm), where Phi can change sign. Evaluate the model on the
     # domain, so Phi >= the certified bound holds for every sample the guard accepts.
-    x_model = model_point(params, x)
-    Psi_x = terms.nf.Psi if cp.decomposition == "model" else ca.substitute(terms.nf.Psi, terms.a, est.a)
-    Psi = ca.substitute(Psi_x, x_sym, x_model) - ref[3]
+    def psi_at(x_model: ca.SX, a: ca.SX) -> ca.SX:
+        # Psi without -y_ref''' at a model point (and the acceleration, if the decomposition uses it).
+        psi = terms.nf.Psi if cp.decomposition == "model" else ca.substitute(terms.nf.Psi, terms.a, a)
+        return ca.substitute(psi, x_sym, x_model)
+
+    def phi_at(x_model: ca.SX, sign_u: ca.SX) -> ca.SX:
+        return ca.substitute(ca.substitute(terms.nf.Phi, su_sym, sign_u), x_sym, x_model)
+
+    x_model = model_point(params, ca.vertcat(meas[0], meas[1], est.v, est.y))
+    Psi = psi_at(x_model, est.a) - ref[3]
     su = ca.if_else(u_tilde - Psi >= 0, 1.0, -1.0)
-    Phi = ca.substitute(ca.substitute(terms.nf.Phi, su_sym, su), x_sym, x_model)
+    Phi = phi_at(x_model, su)
     Phi_div = ca.fmax(Phi, cp.phi_floor)
     u_raw = (u_tilde - Psi) / Phi_div
     u = ca.fmin(ca.fmax(u_raw, -dom.u_max), dom.u_max)
@@ -294,10 +300,8 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # its sensitivity to the estimated y, v, a (the ESO takes that part implicitly).
     lin = ca.SX.sym("lin", 3)  # y, v, a at which the known jerk is linearised
     x_lin = model_point(params, ca.vertcat(meas[0], meas[1], lin[1], lin[0]))
-    Psi_lin = ca.substitute(terms.nf.Psi if cp.decomposition == "model"
-                            else ca.substitute(terms.nf.Psi, terms.a, lin[2]), x_sym, x_lin)
-    Phi_lin = ca.substitute(ca.substitute(terms.nf.Phi, su_sym, su), x_sym, x_lin)
-    jerk_grad = ca.substitute(ca.jacobian(Psi_lin + Phi_lin * u, lin), lin, ca.vertcat(est.y, est.v, est.a))
+    jerk_lin = psi_at(x_lin, lin[2]) + phi_at(x_lin, su) * u
+    jerk_grad = ca.substitute(ca.jacobian(jerk_lin, lin), lin, ca.vertcat(est.y, est.v, est.a))
     xe_next = estimator.propagate(ep.kind, ep, Ts, xe, meas[3], est, u_tilde_applied + ref[3], jerk_grad)
     # delta is unstable: freeze it after t_F, and while the recovery law has the loop.
     propagate = ca.logic_and(active, ca.logic_not(recovering))
@@ -308,11 +312,11 @@ def _step(params: Params, c: nominal.Chain, E: np.ndarray, K_replan: np.ndarray,
     # Fallback: 0 V centres both spools (only leakage flows), which holds the carriage
     # instead of driving it on a stale voltage; observer and delta wait for good data.
     # The plan is broken by the wait, so the proposed law resumes in recovery; the
-    # estimator coasts on its kinematic prediction.
+    # estimator's prior is held (coasting on a stale a and w drifted 35 mm in 0.2 s).
     fallback_mode = MODE_RESTART if kind == "proposed" else MODE_PLAN
     delta_held = state[1:4] if kind == "proposed" else delta_next  # [18]: as specified before recovery existed
     held = ca.vertcat(k_next, delta_held, state[4:6], 0.0, N_F, state[8:10], fallback_mode,
-                      estimator.hold(ep.kind, Ts, xe_held))
+                      xe_held)
     state_next = ca.if_else(ok, good_next, held)
     u_out = ca.if_else(ok, u, 0.0)
     status = guard.bits + _bits(

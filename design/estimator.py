@@ -195,13 +195,3 @@ def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Esti
         z = ca.mtimes(ca.DM(Ad), x) + ca.DM(Bd) * (jerk - ca.mtimes(c, x))
         return z + ca.DM(Bd) * (ca.mtimes(c, z) / (1.0 - ca.mtimes(c, ca.DM(Bd))))
     raise ValueError(f"estimator.kind = {kind!r}: allowed values are {list(KINDS)}")
-
-
-def hold(kind: str, Ts: float, xe: ca.SX) -> ca.SX:
-    """The prior across a sample with no usable measurement (fallback): held as it is.
-
-    Coasting the chain on a stale acceleration and disturbance drifted 35 mm in a 0.2 s
-    sensor drop-out while the valve was at 0 V; the step restarts the estimator from the
-    measurement on the first good sample instead (``control_law``, mode 2).
-    """
-    return xe

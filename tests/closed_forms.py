@@ -193,14 +193,8 @@ def closed_form_psi_accel_terms(p: Params, X: np.ndarray, a: np.ndarray | float)
         [S k r T / M (phi(p_P)/V_P - phi(p_N)/V_N), -k S^2 v / M (p_P/V_P + p_N/V_N), -b_v a / M];
         the first two are those of eq. (3) (../shared/spec/model-and-control.md, section 3).
     """
-    pl, fit = p.plant, p.fit
-    p_N, p_P, v, y = X[0], X[1], X[2], X[3]
-    V_P, V_N = _volumes(p, y)
-    return [
-        pl.S * pl.k * pl.r * pl.T / pl.M * (fit_poly(fit.phi, p_P) / V_P - fit_poly(fit.phi, p_N) / V_N),
-        -pl.k * pl.S**2 * v / pl.M * (p_P / V_P + p_N / V_N),
-        -pl.b_v / pl.M * np.asarray(a, dtype=float),
-    ]
+    flow, spring, _ = closed_form_psi_terms(p, X)
+    return [flow, spring, -p.plant.b_v / p.plant.M * np.asarray(a, dtype=float)]
 
 
 def closed_form_psi_accel(p: Params, X: np.ndarray, a: np.ndarray | float) -> np.ndarray:

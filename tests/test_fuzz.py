@@ -154,7 +154,7 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
             assert u[k] == 0.0
             prev = x[k - 1]
             np.testing.assert_array_equal(x[k, HELD], prev[HELD])  # observer and y_ref held
-            np.testing.assert_array_equal(x[k, EST], prev[EST])  # the estimator is held (design.estimator.hold)
+            np.testing.assert_array_equal(x[k, EST], prev[EST])  # the estimator's prior is held in a fallback
             assert x[k, U_PREV] == 0.0
             assert x[k, MODE] == (0.0 if ism else 2.0)  # the proposed law resumes in recovery
         assert x[k, 0] <= cl.K_CLAMP and x[k, 0] == np.floor(x[k, 0])  # an integer count
