@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from codegen import generate
+from codegen.target import pil_lines
 from design import certificate, control_law
 from design import params as params_mod
 from design.cli import Parser
@@ -105,6 +106,7 @@ def render(params: Params, with_sil: bool = True) -> str:
     out += _include("bench_controller.txt", "make bench")
     out += ["", "Closed-loop simulators:", ""]
     out += _include("bench_sim.txt", "make bench")
+    out += ["", *pil_lines()]
     out += ["", "## Figures and other reports", ""]
     for fig in sorted((DOCS / "figures").glob("*.png")):
         out.append(f"![{fig.stem}](figures/{fig.name})")

@@ -301,7 +301,7 @@ def _sources_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def _pil_lines() -> list[str]:
+def pil_lines() -> list[str]:
     """The instruction counts of the last `make pil` (docs/pil_report.md), next to size and stack."""
     pil = ROOT / "docs" / "pil_report.md"
     if not pil.exists():
@@ -334,7 +334,7 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              "largest sum of frames along a call chain from the entry point: own functions (the CasADi kernel "
              "function when GCC does not inline it) from the .su file, library callees (libgcc, newlib: no .su "
              "files) from their prologues in the linked image.", "",
-             *_accuracy_lines(accuracy), *_pil_lines(),
+             *_accuracy_lines(accuracy), *pil_lines(),
              "## Worst-case call chains", ""]
     for r in results:
         for e in ENTRIES:
