@@ -17,9 +17,9 @@ $(STAMP): pyproject.toml
 
 ## codegen: the main job (generates, compiles and summarises the C controller)
 codegen: venv
-	$(PYTHON) -m design verify
+	$(PYTHON) -m harness.design_cli verify
 	$(PYTHON) -m codegen
-	$(PYTHON) -m codegen.report
+	$(PYTHON) -m harness.codegen_report
 
 ## test: the whole test suite
 test: venv
@@ -29,10 +29,10 @@ lint: venv
 	$(BIN)/ruff check design codegen harness tests
 
 verify: venv
-	$(PYTHON) -m design verify
+	$(PYTHON) -m harness.design_cli verify
 
 fit: venv
-	$(PYTHON) -m design fit
+	$(PYTHON) -m harness.design_cli fit
 
 ## tune: choose Q (w), k1, k2, rho and the ESO's q_w by closed-loop runs; writes docs/tune.md (add --write by hand)
 tune: venv
@@ -68,7 +68,7 @@ target: venv
 
 ## pil: processor-in-the-loop on QEMU's Cortex-M4F (mps2-an386): lockstep with the host, closed loop, instructions/step
 pil: venv
-	$(PYTHON) -m codegen.pil
+	$(PYTHON) -m harness.pil
 
 ## fmu: FMI 2.0 co-simulation FMU of the proposed controller (build/pt3sm.fmu), validated by FMPy
 fmu: venv
@@ -77,7 +77,7 @@ fmu: venv
 
 ## float: single-precision build (build/float/) and its closed-loop accuracy against double
 float: venv
-	$(PYTHON) -m codegen.single --compare
+	$(PYTHON) -m harness.precision
 
 misra: venv
 	$(PYTHON) -m codegen.misra

@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 
 from codegen import build
+from codegen.cli import Parser
 from codegen.generate import GENERATED, ROOT, Generated, render, summary_text, write_tree
 from design import params as params_mod
-from design.cli import Parser
 
 
 def stale_diff(g: Generated, directory: Path) -> str:

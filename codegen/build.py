@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.generate import GENERATED, ROOT, TARGETS
+from codegen.generate import API_NAMES, GENERATED, ROOT, TARGETS
 
 BUILD = ROOT / "build"
 LIB_NAME = "pneu3smc"
@@ -29,7 +29,19 @@ LIBS = ("-lm",)
 
 @dataclass(frozen=True)
 class Library:
-    """One compiler's build products."""
+    """One compiler's build products.
+
+    Attributes
+    ----------
+    cc : str
+        Compiler name (``"gcc"`` or ``"clang"``).
+    static, shared : pathlib.Path
+        ``libpneu3smc.a`` and ``libpneu3smc.so``.
+    include : pathlib.Path
+        Directory of the generated headers.
+    version : str
+        First line of ``cc --version``.
+    """
 
     cc: str
     static: Path
@@ -39,11 +51,29 @@ class Library:
 
 
 def available_compilers() -> list[str]:
-    """The COMPILERS found on PATH."""
+    """The COMPILERS found on PATH.
+
+    Returns
+    -------
+    list of str
+        Names from :data:`COMPILERS`, in that order, that ``shutil.which`` finds.
+    """
     return [cc for cc in COMPILERS if shutil.which(cc)]
 
 
 def default_compiler() -> str:
+    """The first compiler found.
+
+    Returns
+    -------
+    str
+        The first of :func:`available_compilers`.
+
+    Raises
+    ------
+    RuntimeError
+        When neither gcc nor clang is on PATH.
+    """
     ccs = available_compilers()
     if not ccs:
         raise RuntimeError(f"no C compiler found: install one of {list(COMPILERS)} (apt-get install gcc clang)")
@@ -51,12 +81,42 @@ def default_compiler() -> str:
 
 
 def compiler_version(cc: str) -> str:
+    """First line of ``cc --version``.
+
+    Parameters
+    ----------
+    cc : str
+        Compiler command.
+
+    Returns
+    -------
+    str
+        Its version line (part of the build stamp).
+    """
     out = subprocess.run([cc, "--version"], check=True, capture_output=True, text=True).stdout
     return out.splitlines()[0].strip()
 
 
 def run(cmd: Sequence[str | Path], cwd: Path | None = None) -> str:
-    """Run a build command; on failure raise with the command and the compiler's output."""
+    """Run a build command; on failure raise with the command and the compiler's output.
+
+    Parameters
+    ----------
+    cmd : sequence of str or pathlib.Path
+        The command and its arguments.
+    cwd : pathlib.Path, optional
+        Working directory.
+
+    Returns
+    -------
+    str
+        The command's standard output.
+
+    Raises
+    ------
+    RuntimeError
+        On a nonzero exit status, with the command line, stdout and stderr.
+    """
     proc = subprocess.run([str(c) for c in cmd], cwd=cwd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"`{' '.join(str(c) for c in cmd)}` failed ({proc.returncode}):\n{proc.stdout}{proc.stderr}")
@@ -64,7 +124,23 @@ def run(cmd: Sequence[str | Path], cwd: Path | None = None) -> str:
 
 
 def sources(src: Path = GENERATED) -> tuple[list[Path], list[Path]]:
-    """(translation units, headers) of the generated tree."""
+    """(translation units, headers) of the generated tree.
+
+    Parameters
+    ----------
+    src : pathlib.Path
+        The generated tree (default ``generated/``).
+
+    Returns
+    -------
+    units, headers : list of pathlib.Path
+        ``<prefix>.c`` and ``<prefix>.h`` of every target.
+
+    Raises
+    ------
+    FileNotFoundError
+        When one is missing (run ``make codegen``).
+    """
     units = [src / f"{t.prefix}.c" for t in TARGETS]
     headers = [src / f"{t.prefix}.h" for t in TARGETS]
     missing = [p for p in units + headers if not p.exists()]
@@ -85,7 +161,31 @@ def _stamp(cc: str, src: Path) -> str:
 
 
 def build_library(cc: str, src: Path = GENERATED, out: Path | None = None) -> Library:
-    """Compile ``src`` with ``cc`` and the strict flags into ``out`` (default build/<cc>)."""
+    """Compile ``src`` with ``cc`` and the strict flags into ``out`` (default build/<cc>).
+
+    Parameters
+    ----------
+    cc : str
+        Compiler command.
+    src : pathlib.Path
+        The generated tree.
+    out : pathlib.Path, optional
+        Output directory (default ``build/<cc>``).
+
+    Returns
+    -------
+    Library
+        The static and shared libraries and the include directory, each landed by rename.
+
+    Raises
+    ------
+    RuntimeError
+        When a compiler, ``ar`` or link step fails (:func:`run`).
+
+    References
+    ----------
+    .. [1] ISO/IEC 9899:1999 (C99), the language the strict flags hold the generated code to.
+    """
     out = Path(out) if out is not None else BUILD / cc
     units, headers = sources(src)
     out.mkdir(parents=True, exist_ok=True)
@@ -114,7 +214,20 @@ def build_library(cc: str, src: Path = GENERATED, out: Path | None = None) -> Li
 
 
 def ensure_built(cc: str | None = None, src: Path = GENERATED) -> Library:
-    """The library for ``cc`` (default: the first compiler found), rebuilt if stale."""
+    """The library for ``cc`` (default: the first compiler found), rebuilt if stale.
+
+    Parameters
+    ----------
+    cc : str, optional
+        Compiler command (default :func:`default_compiler`).
+    src : pathlib.Path
+        The generated tree.
+
+    Returns
+    -------
+    Library
+        The existing build when its stamp matches, else a fresh :func:`build_library`.
+    """
     cc = cc or default_compiler()
     out = BUILD / cc
     stamp = out / "stamp"
@@ -125,14 +238,44 @@ def ensure_built(cc: str | None = None, src: Path = GENERATED) -> Library:
 
 
 def compile_program(cc: str, source: Path, exe: Path, lib: Library, extra: Sequence[str] = ()) -> Path:
-    """Compile a C program against the static library with the strict flags."""
+    """Compile a C program against the static library with the strict flags.
+
+    Parameters
+    ----------
+    cc : str
+        Compiler command.
+    source : pathlib.Path
+        The C source.
+    exe : pathlib.Path
+        The executable to write (its directory is created).
+    lib : Library
+        The library to link (static) and its headers.
+    extra : sequence of str
+        Further compiler flags.
+
+    Returns
+    -------
+    pathlib.Path
+        ``exe``.
+    """
     exe.parent.mkdir(parents=True, exist_ok=True)
     run([cc, *STRICT_FLAGS, *extra, f"-I{lib.include}", source, "-o", exe, lib.static, *LIBS])
     return exe
 
 
 def exported_symbols(path: Path) -> set[str]:
-    """Defined global symbols of an archive/object (``nm -g``) or a shared library (``nm -D``)."""
+    """Defined global symbols of an archive/object (``nm -g``) or a shared library (``nm -D``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Archive, object or ``.so``.
+
+    Returns
+    -------
+    set of str
+        The symbol names.
+    """
     dyn = ["-D"] if path.suffix == ".so" else []
     out = run(["nm", *dyn, "-g", "--defined-only", path])
     syms = set()
@@ -144,11 +287,35 @@ def exported_symbols(path: Path) -> set[str]:
 
 
 def expected_symbols() -> set[str]:
-    return {f"{t.prefix}_{f}" for t in TARGETS for f in ("init", "step")}
+    """The symbols the library must export: ``<prefix>_<name>`` per target for every name of API_NAMES.
+
+    Returns
+    -------
+    set of str
+    """
+    return {f"{t.prefix}_{f}" for t in TARGETS for f in API_NAMES}
 
 
 def header_sizes(header: Path, prefix: str) -> dict[str, int]:
-    """The ``#define PREFIX_{NX,SZ_W,SZ_IW}`` values of a generated header."""
+    """The ``#define PREFIX_{NX,SZ_W,SZ_IW}`` values of a generated header.
+
+    Parameters
+    ----------
+    header : pathlib.Path
+        The generated header.
+    prefix : str
+        Target prefix (``"pt3sm"``, ``"ism3"``).
+
+    Returns
+    -------
+    dict of str to int
+        ``{"NX": ..., "SZ_W": ..., "SZ_IW": ...}``: the three defines' values (sizes, dimensionless).
+
+    Raises
+    ------
+    RuntimeError
+        When a define is missing (run ``make codegen``).
+    """
     text = Path(header).read_text()
     out = {}
     for key in ("NX", "SZ_W", "SZ_IW"):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.metadata
 import inspect
 import os
 import re
@@ -27,7 +28,10 @@ from typing import Any
 
 import casadi as ca
 
-from design import control_law
+from codegen.c_text import banner, c_double, c_field, c_ptr, par_checks, par_defaults
+from codegen.layout import Field, Layout, layout, per_field  # noqa: F401  (Layout, layout re-exported)
+from codegen.summary import baked_parameters, summary_text
+from design import control_law, signals, tunable
 from design.params import Params
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,16 +39,28 @@ GENERATED = ROOT / "generated"
 TEMPLATES = Path(__file__).with_name("templates")
 SOURCE_MODULE = "design.control_law"
 
-# CasADi options. avoid_stack: the kernel's intermediates live in the caller-owned work
-# area of P_state instead of ~200 locals on the stack (init has 3000+ ops); static_aux:
-# CasADi's helpers (casadi_fmin, ...) get internal linkage.
+# CasADi options. The kernels' intermediates are locals (no avoid_stack): the compiler keeps
+# them in registers, and no work area persists in P_state; static_aux: CasADi's helpers
+# (casadi_fmin, ...) get internal linkage.
 CASADI_OPTIONS: dict[str, Any] = {
     "with_header": False,  # the kernel is private to the wrapper; P.h is the header
     "casadi_real": "double",
     "casadi_int": "long long int",
-    "avoid_stack": True,
+    "avoid_stack": False,
     "static_aux": True,
 }
+REALS = {"double": 8, "float": 4}  # the real types a build can have, and their bytes
+GENERATOR_VERSION = importlib.metadata.version("pneumatic-3smc")
+# Status bits of the wrapper, above the kernel's (name, meaning).
+WRAPPER_BITS = (
+    ("NULL_ARG", "a NULL argument: see the header's notes"),
+    ("PARAM_INVALID", "a parameter is NaN, Inf or outside its range: rejected"),
+    ("NOT_READY", "the state was not initialised by a successful init: 0 V"),
+)
+# The library's exported names per prefix P: P_<name> (double) or P_f32_<name> (float).
+API_NAMES = ("params_default", "params_check", "init", "set_params", "step", "identify")
+ID_LEN = 24  # chars of each identity string, NUL included
+READY_WORD = 0x50543353  # P_state.ready after init ("PT3S"): a zeroed or stray state is not ready
 
 
 @dataclass(frozen=True)
@@ -77,21 +93,24 @@ class KernelInfo:
 
 @dataclass(frozen=True)
 class ControllerCode:
-    """What was generated for one target."""
+    """What was generated for one target: the kernels' figures and the state's size."""
 
     target: Target
     init: KernelInfo
-    step: KernelInfo
-    sz_w: int  # doubles in P_state.w: the larger of init and step
-    sz_iw: int  # entries of P_state.iw (at least 1: C99 has no empty arrays)
+    step: KernelInfo  # the full step (every path)
+    verdict: KernelInfo
+    plan: KernelInfo  # the normal path's step
+    x_bytes: int  # bytes of P_x, the controller's state
 
     @property
-    def x_bytes(self) -> int:
-        return 8 * len(control_law.STATE_NAMES)
+    def ops_normal(self) -> int:
+        """Kernel instructions of a sample on the normal path: verdict + plan."""
+        return self.verdict.n_instructions + self.plan.n_instructions
 
     @property
-    def state_bytes(self) -> int:
-        return self.x_bytes + 8 * self.sz_w + 8 * self.sz_iw
+    def ops_full(self) -> int:
+        """Kernel instructions of a sample on a rare path: verdict + full."""
+        return self.verdict.n_instructions + self.step.n_instructions
 
 
 @dataclass(frozen=True)
@@ -111,7 +130,7 @@ def params_digest(params: Params) -> str:
     return hashlib.sha256(repr(dataclasses.replace(params, source="")).encode()).hexdigest()[:16]
 
 
-def _source_name(params: Params) -> str:
+def source_name(params: Params) -> str:
     if not params.source:
         return "<in-memory parameters>"
     p = Path(params.source).resolve()
@@ -121,52 +140,16 @@ def _source_name(params: Params) -> str:
         return p.name
 
 
-def baked_parameters(params: Params) -> tuple[tuple[str, str, str], ...]:
-    """The parameter values the controllers depend on, as (name, repr, unit)."""
-    out: list[tuple[str, str, str]] = []
-    for section in ("plant", "domain", "valve", "controller"):
-        obj = getattr(params, section)
-        for f in dataclasses.fields(obj):
-            out.append((f"{section}.{f.name}", _fmt_value(getattr(obj, f.name)), f.metadata.get("unit", "")))
-    if params.fit is not None:
-        for name in ("phi", "psi_pos", "psi_neg"):
-            unit = next(f for f in dataclasses.fields(params.fit) if f.name == name).metadata["unit"]
-            out.append((f"fit.{name}", _fmt_value(getattr(params.fit, name)), unit))
-    return tuple(out)
-
-
-def _fmt_value(v: Any) -> str:
-    if isinstance(v, tuple):
-        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
-    return repr(v)
-
-
-def _c_double(v: float) -> str:
-    """Shortest round-trip literal, which C parses to the same double."""
-    s = repr(float(v))
-    if not all(c in "0123456789.e+-" for c in s):
-        raise ValueError(f"constant {v!r}: not a finite double, cannot be baked into C")
-    return s
-
-
 def status_bits() -> list[tuple[str, int, str]]:
-    """(name, value, comment) of every STATUS_* constant of design.control_law, in bit order."""
-    src = inspect.getsource(control_law)
+    """(name, value, comment) of every STATUS_* constant of design.signals, in bit order."""
+    src = inspect.getsource(signals)
     comments = dict(re.findall(r"^(STATUS_\w+)\s*=.*?#\s*(.*)$", src, flags=re.M))
-    bits = [(n, int(getattr(control_law, n)), comments.get(n, "")) for n in dir(control_law) if n.startswith("STATUS_")]
+    bits = [(n, int(getattr(signals, n)), comments.get(n, "")) for n in dir(signals) if n.startswith("STATUS_")]
     bits.sort(key=lambda b: b[1])
     for n, v, _ in bits:
         if v <= 0 or v & (v - 1):
             raise ValueError(f"control_law.{n} = {v!r}: a status bit must be a single power of two")
     return bits
-
-
-def _prefixed(f: ca.Function, name: str) -> ca.Function:
-    """The same SX Function under a new name (CasADi names the C entry point after it)."""
-    if not f.is_a("SXFunction"):
-        raise ValueError(f"{f.name()}: expected an SX Function, got {f.class_name()}")
-    x = f.sx_in()
-    return ca.Function(name, x, f.call(x), f.name_in(), f.name_out())
 
 
 def _info(f: ca.Function) -> KernelInfo:
@@ -184,53 +167,89 @@ def _kernel_work(code: str, name: str) -> tuple[int, int, int, int]:
     return a, r, iw, w
 
 
-def banner(comment_open: str, comment_line: str, comment_close: str, lines: list[str]) -> str:
-    body = [comment_open, *(f"{comment_line}{ln}".rstrip() for ln in lines)]
-    body += [comment_close] if comment_close else []
-    return "\n".join(body) + "\n"
-
-
-def _banner_lines(target: Target, init: KernelInfo, step: KernelInfo, digest: str, source: str) -> list[str]:
+def _banner_lines(target: Target, code: ControllerCode, digest: str, source: str) -> list[str]:
     return [
         "Do NOT modify by hand: generated by `python -m codegen` (codegen/generate.py).",
-        f"Source: {SOURCE_MODULE}.build(params, {target.kind!r}), CasADi {ca.__version__}.",
-        f"Ops: step {step.n_instructions} instructions ({step.n_nodes} nodes), "
-        f"init {init.n_instructions} instructions ({init.n_nodes} nodes).",
+        f"Source: {SOURCE_MODULE}.build(params, {target.kind!r}), CasADi {ca.__version__}, "
+        f"generator {GENERATOR_VERSION}.",
+        f"Ops: step {code.ops_normal} instructions on the normal path (verdict {code.verdict.n_instructions} "
+        f"+ plan {code.plan.n_instructions}), {code.ops_full} on a rare path (verdict + full "
+        f"{code.step.n_instructions}); init {code.init.n_instructions}.",
         f"Parameters: {source}, digest {digest}.",
     ]
 
 
-def _field_lines(names: tuple[str, ...], units: tuple[str, ...], width: int = 24) -> str:
-    return "\n".join(f"    {('double ' + n + ';'):<{width}} /* {u} */" for n, u in zip(names, units, strict=True))
+def render_controller(params: Params, target: Target, digest: str, source: str,
+                      real: str = "double") -> tuple[ControllerCode, dict[str, str]]:
+    """The C sources of one target: ``P.h``, ``P.c`` and ``P_kernel.inc``, as text.
 
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters.
+    target : Target
+        Which controller and its C prefix.
+    digest, source : str
+        :func:`params_digest` and the parameter file's name, for the banners.
+    real : str
+        "double", or "float" for the single-precision build, whose entry points are named
+        ``P_f32_*`` (the header maps the ``P_*`` names onto them) and whose text
+        ``codegen.precision.to_float_source`` then rewrites.
 
-def _render_controller(params: Params, target: Target, digest: str,
-                       source: str) -> tuple[ControllerCode, dict[str, str]]:
+    Returns
+    -------
+    tuple of ControllerCode and dict of str to str
+        The figures and the three files.
+    """
+    if real not in REALS:
+        raise ValueError(f"real = {real!r}: allowed values are {list(REALS)}")
+    for what, text in (("generator version", GENERATOR_VERSION), ("CasADi version", ca.__version__),
+                       ("parameter digest", digest)):
+        if len(text) >= ID_LEN:
+            raise ValueError(f"{what} {text!r}: longer than the identity field ({ID_LEN - 1} chars)")
     cl = control_law
     ctrl = cl.build(params, target.kind)
+    lay = layout(params, target.kind)
     k = f"{target.prefix}_cs"
-    step = _prefixed(ctrl.step, f"{k}_step")
-    init = _prefixed(ctrl.init, f"{k}_init")
-    gen = ca.CodeGenerator(f"{target.prefix}_kernel.inc", {**CASADI_OPTIONS, "prefix": f"{k}_"})
-    gen.add(init)
-    gen.add(step)
+    state_in = [("x", lay.x), ("m", lay.meas), ("r", lay.ref), ("p", lay.par)]
+    step_out = [("u", (Field("u", 1, "V"),)), ("xn", lay.x), ("d", (*lay.out[1:], Field("status", 1, "1")))]
+    verdict = per_field(ctrl.verdict_p, f"{k}_verdict", state_in, [("normal", (Field("normal", 1, "1"),))])
+    plan = per_field(ctrl.plan_p, f"{k}_plan", state_in, step_out)
+    full = per_field(ctrl.step_p, f"{k}_full", state_in, step_out)
+    init = per_field(ctrl.init_p, f"{k}_init", [("t", (Field("t_F", 1, "s"),)), ("m", lay.meas), ("r", lay.ref),
+                                                   ("p", lay.par)],
+                      [("x", lay.x), ("status", (Field("status", 1, "1"),))])
+    gen = ca.CodeGenerator(f"{target.prefix}_kernel.inc", {**CASADI_OPTIONS, "casadi_real": real, "prefix": f"{k}_"})
+    for f in (init, verdict, plan, full):
+        gen.add(f)
     kernel = gen.dump()
-    i_info, s_info = _info(init), _info(step)
-    for info in (i_info, s_info):
-        got = _kernel_work(kernel, info.name)
-        if got[0] > info.sz_arg or got[1] > info.sz_res or got[2] > info.sz_iw or got[3] > info.sz_w:
-            raise RuntimeError(f"{info.name}: generated code needs {got}, more than the Function reports")
-    code = ControllerCode(target=target, init=i_info, step=s_info, sz_w=max(i_info.sz_w, s_info.sz_w, 1),
-                          sz_iw=max(i_info.sz_iw, s_info.sz_iw, 1))
+    infos = {n: _info(f) for n, f in (("init", init), ("verdict", verdict), ("plan", plan), ("full", full))}
+    for info in infos.values():
+        a, r, iw, w = _kernel_work(kernel, info.name)
+        if a > info.sz_arg or r > info.sz_res or iw or w:
+            raise RuntimeError(f"{info.name}: generated code needs work (arg {a}, res {r}, iw {iw}, w {w}); "
+                               "the wrapper passes none")
+    real_bytes = REALS[real]
+    code = ControllerCode(target=target, init=infos["init"], step=infos["full"], verdict=infos["verdict"],
+                          plan=infos["plan"], x_bytes=real_bytes * len(cl.STATE_NAMES))
     P, PU = target.prefix, target.prefix.upper()
-    lines = _banner_lines(target, i_info, s_info, digest, source)
-    c_banner = banner("/*", " * ", " */", lines)
+    api = P if real == "double" else f"{P}_f32"
+    c_banner = banner("/*", " * ", " */", _banner_lines(target, code, digest, source))
 
     bits = status_bits()
-    status_defines = "\n".join(f"#define {PU}_{n:<22} UINT32_C({v:#04x}) /* {c} */" for n, v, c in bits)
     kernel_mask = 0
     for _, v, _ in bits:
         kernel_mask |= v
+    top = kernel_mask.bit_length()
+    wrapper = [(n, 1 << (top + i), c) for i, (n, c) in enumerate(WRAPPER_BITS)]
+    all_bits = bits + wrapper
+    fault = cl.FAULT_MASK | sum(v for _, v, _ in wrapper)
+    info_mask = cl.INFO_MASK
+    if fault & info_mask or (fault | info_mask) != sum(v for _, v, _ in all_bits):
+        raise ValueError(f"status masks: fault {fault:#x} and info {info_mask:#x} must split the bits "
+                         f"{sum(v for _, v, _ in all_bits):#x} exactly")
+    status_defines = "\n".join(f"#define {PU}_STATUS_{n[7:] if n.startswith('STATUS_') else n:<16} "
+                               f"UINT32_C({v:#07x}) /* {c} */" for n, v, c in all_bits)
     cp, dom = params.controller, params.domain
     consts = [
         ("TS", cp.Ts, "s", "sample period"),
@@ -238,93 +257,96 @@ def _render_controller(params: Params, target: Target, digest: str,
         ("T_F_MIN", cp.t_F_min, "s", "smallest t_F init accepts"),
         ("T_F_MAX", cp.t_F_max, "s", "largest t_F init accepts"),
         ("U_MAX", dom.u_max, "V", "|u| <= U_MAX"),
-        ("K_CLAMP", cl.K_CLAMP, "samples", "the sample counter x[K] stops here (exact in float too)"),
+        ("K_CLAMP", cl.K_CLAMP, "samples", "the sample counter x.k stops here (exact in float too)"),
     ]
-    vw = max(len(_c_double(v)) for _, v, _, _ in consts)
-    const_defines = "\n".join(f"#define {PU}_{n:<12} {_c_double(v):<{vw}} /* {u}: {c} */" for n, v, u, c in consts)
-    xw = max(len(n) for n in cl.STATE_NAMES)
-    x_defines = "\n".join(f"#define {PU}_X_{n.upper():<{xw}} {i}" for i, n in enumerate(cl.STATE_NAMES))
-    x_doc = "\n".join(f"                                     [{i}] {n} [{u}]"
-                      for i, (n, u) in enumerate(zip(cl.STATE_NAMES, cl.STATE_UNITS, strict=True)))
-    diag_names = [n for n in cl.DIAG_NAMES if n != "status"]
-    diag_units = [u for n, u in zip(cl.DIAG_NAMES, cl.DIAG_UNITS, strict=True) if n != "status"]
-    out_fields = (_field_lines(("u",), ("V, saturated to [-U_MAX, U_MAX]",)) + "\n"
-                  + _field_lines(tuple(diag_names), tuple(diag_units))
-                  + f"\n    {'uint32_t status;':<24} /* {PU}_STATUS_* bits, as returned */")
-    if cl.DIAG_NAMES[-1] != "status":
-        raise ValueError(f"control_law.DIAG_NAMES = {cl.DIAG_NAMES!r}: expected 'status' last")
+    vw = max(len(c_double(v)) for _, v, _, _ in consts)
+    const_defines = "\n".join(f"#define {PU}_{n:<12} {c_double(v):<{vw}} /* {u}: {c} */" for n, v, u, c in consts)
+    state_bytes_text = f"{code.x_bytes} B of state, a pointer and a flag"
+    aliases = ("" if real == "double" else
+               "\n".join(f"#define {P}_{n} {api}_{n}" for n in API_NAMES) + "\n")
+    tun = ctrl.tunables
+    values = tunable.values(params, target.kind)
+
+    def args(prefix: str, fields_: tuple[Field, ...], start: int) -> list[str]:
+        return [f"    arg[{start + i}] = {c_ptr(f'{prefix}{fl.name}', fl)};" for i, fl in enumerate(fields_)]
+
+    n_x, n_m, n_r = len(lay.x), len(lay.meas), len(lay.ref)
+    step_args = (args("state->x.", lay.x, 0) + args("m->", lay.meas, n_x) + args("r->", lay.ref, n_x + n_m)
+                 + args("par->", lay.par, n_x + n_m + n_r))
+    step_res = ["    res[0] = &out->u;"]
+    step_res += [f"    res[{1 + i}] = {c_ptr(f'x_next.{fl.name}', fl)};" for i, fl in enumerate(lay.x)]
+    step_res += [f"    res[{1 + n_x + i}] = &out->{fl.name};" for i, fl in enumerate(lay.out[1:])]
+    step_res += [f"    res[{1 + n_x + len(lay.out) - 1}] = &kernel_status;"]
+    init_args = (args("meas->", lay.meas, 1) + args("ref->", lay.ref, 1 + n_m) + args("par->", lay.par, 1 + n_m + n_r))
+    init_res = [f"    res[{i}] = {c_ptr(f'state->x.{fl.name}', fl)};" for i, fl in enumerate(lay.x)]
+    init_res += [f"    res[{n_x}] = &kernel_status;"]
+    out_fields = ("\n".join(c_field(fl, f"{P}_real") for fl in lay.out)
+                  + f"\n    {'uint32_t status;':<26} /* {PU}_STATUS_* bits, as returned */")
     subs = {
         "BANNER": c_banner.rstrip("\n"),
         "TITLE": target.title,
         "P": P,
         "PU": PU,
         "K": k,
-        "STATE_BYTES": str(code.state_bytes),
+        "STATE_BYTES": state_bytes_text,
         "TS_TEXT": f"{cp.Ts:g} s",
+        "GEN_VERSION": GENERATOR_VERSION,
+        "CASADI_VERSION": ca.__version__,
+        "DIGEST": digest,
+        "REAL": real,
+        "ID_LEN": str(ID_LEN),
+        "REAL_BITS": str(8 * real_bytes),
+        "REAL_OTHER": "float" if real == "double" else "double",
+        "REAL_MAX": "DBL_MAX" if real == "double" else "FLT_MAX",
+        "LINK_NOTE": (f"{P}_f32_init, ...: the float build" if real == "double"
+                      else f"this build's are {api}_init, ...; the macros below map {P}_init, ... onto them"),
+        "ALIASES": aliases,
         "STATUS_DEFINES": status_defines,
-        "KERNEL_MASK": f"UINT32_C({kernel_mask:#04x})",
-        "KERNEL_TOP_BIT": str(kernel_mask.bit_length() - 1),
+        "KERNEL_MASK": f"UINT32_C({kernel_mask:#07x})",
+        "FAULT_MASK": f"UINT32_C({fault:#07x})",
+        "INFO_MASK": f"UINT32_C({info_mask:#07x})",
+        "KERNEL_TOP_BIT": str(top - 1),
         "PARAMS_SOURCE": source,
         "CONST_DEFINES": const_defines,
-        "NX": str(len(cl.STATE_NAMES)),
-        "SZ_W": str(code.sz_w),
-        "SZ_IW": str(code.sz_iw),
-        "SZ_IW_NOTE": "unused, C99 has no empty arrays" if max(i_info.sz_iw, s_info.sz_iw) == 0 else "scratch",
-        "X_DEFINES": x_defines,
-        "X_DOC": x_doc,
-        "MEAS_FIELDS": _field_lines(cl.MEAS_NAMES, tuple(
-            u if i in cl.measured_fields(params) else f"{u}; not read: the {params.estimator.kind} estimator gives it"
-            for i, u in enumerate(cl.MEAS_UNITS))),
-        "REF_FIELDS": _field_lines(cl.REF_NAMES, cl.REF_UNITS),
+        "MEAS_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.meas),
+        "REF_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.ref),
+        "X_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.x),
+        "PAR_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.par),
         "OUT_FIELDS": out_fields,
-        "NMEAS": str(len(cl.MEAS_NAMES)),
-        "NREF": str(len(cl.REF_NAMES)),
-        "NDIAG": str(len(cl.DIAG_NAMES)),
-        "PACK": "\n".join([f"    meas[{i}] = m->{n};" for i, n in enumerate(cl.MEAS_NAMES)]
-                          + [f"    ref[{i}] = r->{n};" for i, n in enumerate(cl.REF_NAMES)]),
-        "UNPACK": "\n".join(f"    out->{n} = diag[{i}];" for i, n in enumerate(diag_names)),
-        "STATUS_INDEX": str(len(cl.DIAG_NAMES) - 1),
-        "INIT_SZ_ARG": str(i_info.sz_arg),
-        "INIT_SZ_RES": str(i_info.sz_res),
-        "STEP_SZ_ARG": str(s_info.sz_arg),
-        "STEP_SZ_RES": str(s_info.sz_res),
+        "READY": f"{READY_WORD:#010x}",
+        "NARG": str(n_x + n_m + n_r + len(lay.par)),
+        "NRES": str(1 + n_x + len(lay.out)),
+        "INIT_NARG": str(1 + n_m + n_r + len(lay.par)),
+        "INIT_NRES": str(n_x + 1),
+        "PAR_DEFAULTS": par_defaults(tun, values),
+        "OPS_NORMAL": str(code.ops_normal),
+        "OPS_FULL": str(code.ops_full),
+        "MEAS_NAN": ", ".join(["NAN"] * n_m),
+        "REF_NAN": ", ".join(["NAN"] * n_r),
+        "PAR_CHECKS": par_checks(tun, P),
+        "OUT_ZERO": "\n".join(f"    out->{fl.name} = 0.0;" for fl in lay.out[1:]),
+        "STEP_ARGS": "\n".join(step_args),
+        "STEP_RES": "\n".join(step_res),
+        "INIT_ARGS": "\n".join(init_args),
+        "INIT_RES": "\n".join(init_res),
     }
+    h = Template((TEMPLATES / "api.h.in").read_text()).substitute(subs)
+    c = Template((TEMPLATES / "api.c.in").read_text()).substitute(subs)
     files = {
-        f"{P}.h": Template((TEMPLATES / "api.h.in").read_text()).substitute(subs),
-        f"{P}.c": Template((TEMPLATES / "api.c.in").read_text()).substitute(subs),
+        f"{P}.h": h,
+        f"{P}.c": c,
         f"{P}_kernel.inc": c_banner + "/* Included by " + f"{P}.c; not a translation unit of its own. */\n" + kernel,
     }
     return code, files
 
 
-def summary_text(g: Generated) -> str:
-    """The human summary: files, op counts, sizes, baked parameters."""
-    out = [f"CasADi {g.casadi_version}; parameters {g.params_source} (digest {g.params_digest})", "", "files:"]
-    for name, data in sorted(g.files.items()):
-        if name != "SUMMARY.txt":
-            n_lines = data.count(b"\n")
-            out.append(f"  {name:<20} {len(data):>7} bytes {n_lines:>6} lines")
-    for c in g.controllers:
-        out += ["", f"{c.target.prefix}: {c.target.title}",
-                f"  kind {c.target.kind!r}; API {c.target.prefix}_init, {c.target.prefix}_step"]
-        for k in (c.init, c.step):
-            out.append(f"  {k.name:<14} ops {k.n_instructions:>5} instructions {k.n_nodes:>5} nodes; "
-                       f"sz_arg {k.sz_arg} sz_res {k.sz_res} sz_iw {k.sz_iw} sz_w {k.sz_w}")
-        out.append(f"  state: x {c.x_bytes} B + work w {8 * c.sz_w} B + iw {8 * c.sz_iw} B "
-                   f"= sizeof({c.target.prefix}_state) {c.state_bytes} B")
-    out += ["", "parameters baked in:"]
-    width = max(len(n) for n, _, _ in g.baked)
-    out += [f"  {n:<{width}} = {v}  [{u}]" for n, v, u in g.baked]
-    return "\n".join(out) + "\n"
-
-
 def render(params: Params) -> Generated:
     """Render the whole generated/ tree in memory."""
-    digest, source = params_digest(params), _source_name(params)
+    digest, source = params_digest(params), source_name(params)
     files: dict[str, bytes] = {}
     codes = []
     for t in TARGETS:
-        code, fs = _render_controller(params, t, digest, source)
+        code, fs = render_controller(params, t, digest, source)
         codes.append(code)
         files.update({n: s.encode() for n, s in fs.items()})
     g = Generated(files=files, controllers=tuple(codes), params_digest=digest, params_source=source,
@@ -332,8 +354,8 @@ def render(params: Params) -> Generated:
     lines = ["Do NOT modify by hand: generated by `python -m codegen` (codegen/generate.py).",
              f"Source: {SOURCE_MODULE}.build(params, kind) for kinds "
              + ", ".join(f"{c.target.kind!r} ({c.target.prefix})" for c in codes) + f", CasADi {ca.__version__}.",
-             "Ops: " + "; ".join(f"{c.target.prefix} step {c.step.n_instructions}, init {c.init.n_instructions}"
-                                  for c in codes) + " instructions.", ""]
+             "Ops: " + "; ".join(f"{c.target.prefix} step {c.ops_normal} normal / {c.ops_full} rare, "
+                                  f"init {c.init.n_instructions}" for c in codes) + " instructions.", ""]
     files["SUMMARY.txt"] = ("\n".join(lines) + "\n" + summary_text(g)).encode()
     return g
 

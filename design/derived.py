@@ -50,6 +50,27 @@ class ActuatorTerms:
     ``Psi(x, a)`` with a [m/s^2] for ``"acceleration"``; ``nf.Psi`` is then an SX in ``model.x``
     and ``nf.signals`` (see :attr:`a`), for the caller to substitute. ``Phi`` and the signature of
     ``Lambda`` are the same for every decomposition.
+
+    Attributes
+    ----------
+    model : ControlAffine
+        The actuator of eq. (1) (:func:`design.plant.actuator`).
+    nf : NormalForm
+        The Lie engine's result, r = 3.
+    Phi : casadi.Function
+        (x [Pa, Pa, m/s, m], su [1]) -> Phi [(m/s^3)/V].
+    Psi : casadi.Function
+        (x, signals) -> Psi [m/s^3], without :math:`-y_{ref}^{(3)}`.
+    Lambda : casadi.Function
+        [F [N], dF [N/s]] -> Lambda [m/s^3].
+    decomposition : str
+        Key of :data:`DECOMPOSITIONS`.
+    signals : tuple of str
+        Names of the signals Psi takes after x (``("a",)`` [m/s^2] for ``"acceleration"``).
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 3, eq. (3).
     """
 
     model: ControlAffine
@@ -61,7 +82,23 @@ class ActuatorTerms:
     signals: tuple[str, ...] = ()
 
     def signal(self, name: str) -> ca.SX:
-        """The SX symbol of the signal ``name`` (an entry of ``signals``) in ``nf.Psi``."""
+        """The SX symbol of the signal ``name`` (an entry of ``signals``) in ``nf.Psi``.
+
+        Parameters
+        ----------
+        name : str
+            An entry of ``signals``.
+
+        Returns
+        -------
+        casadi.SX
+            The symbol, in the unit of the derivative it stands for (a: m/s^2).
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is not a signal of this decomposition.
+        """
         if name not in self.signals:
             raise ValueError(f"signal = {name!r}: not a signal of decomposition {self.decomposition!r}; "
                              f"allowed values are {list(self.signals)}")
@@ -69,7 +106,13 @@ class ActuatorTerms:
 
     @property
     def a(self) -> ca.SX:
-        """The acceleration symbol a [m/s^2] of the ``"acceleration"`` decomposition."""
+        """The acceleration symbol a [m/s^2] of the ``"acceleration"`` decomposition.
+
+        Returns
+        -------
+        casadi.SX
+            a, m/s^2.
+        """
         return self.signal("a")
 
 
@@ -84,10 +127,20 @@ def actuator_terms(params: Params, decomposition: str = "model") -> ActuatorTerm
         A key of :data:`DECOMPOSITIONS`: ``"model"`` (default, the paper's eq. (3)) or
         ``"acceleration"`` (a signal for dv/dt is available).
 
+    Returns
+    -------
+    ActuatorTerms
+        Phi [(m/s^3)/V], Psi [m/s^3] and Lambda [m/s^3] as expressions and Functions.
+
     Raises
     ------
     ValueError
         For an unknown ``decomposition``, or if the model's relative degree is not 3.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3).
+    .. [2] The paper, eq. (3).
     """
     if decomposition not in DECOMPOSITIONS:
         raise ValueError(f"decomposition = {decomposition!r}: allowed values are {sorted(DECOMPOSITIONS)}")

@@ -141,8 +141,32 @@ def initial(kind: str, y: ca.SX) -> ca.SX:
     return ca.vertcat(y, 0.0, 0.0, 0.0, 0.0)
 
 
-def correct(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, v_meas: ca.SX, a_meas: ca.SX) -> Estimate:
-    """The estimate at the sample from the prior ``xe`` and the measured y (and v, a if measured)."""
+def correct(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, v_meas: ca.SX, a_meas: ca.SX,
+            gain: ca.SX | None = None) -> Estimate:
+    """The estimate at the sample from the prior ``xe`` and the measured y (and v, a if measured).
+
+    Parameters
+    ----------
+    kind : str
+        "measured", "levant" or "eso".
+    est : Estimator
+        The estimator's settings (``[estimator]``).
+    Ts : float
+        Sample period [s].
+    xe : casadi.SX
+        The prior [y, v, a, w, dw] [m, m/s, m/s^2, m/s^3, m/s^4].
+    y, v_meas, a_meas : casadi.SX
+        Measured position [m], velocity [m/s] and acceleration [m/s^2] (the last two read by
+        "measured" only).
+    gain : casadi.SX, optional
+        The ESO's gain (5) [1, 1/s, 1/s^2, 1/s^3, 1/s^4] as a run-time parameter
+        (``design.tunable``); default: :func:`eso_gain` of ``est``, baked in.
+
+    Returns
+    -------
+    Estimate
+        The estimate at the sample.
+    """
     if kind == "measured":
         return Estimate(y=y, v=v_meas, a=a_meas, w=ca.SX(0), dw=ca.SX(0))
     if kind == "levant":
@@ -150,9 +174,9 @@ def correct(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, v_meas: c
         # position itself is measured, so the law uses y and the derivatives z1, z2.
         return Estimate(y=y, v=xe[1], a=xe[2], w=ca.SX(0), dw=ca.SX(0))
     if kind == "eso":
-        K = eso_gain(est, Ts)
+        K = ca.SX(ca.DM(eso_gain(est, Ts))) if gain is None else gain
         innov = y - xe[0]
-        c = [xe[i] + float(K[i]) * innov for i in range(N_STATE)]
+        c = [xe[i] + K[i] * innov for i in range(N_STATE)]
         return Estimate(y=c[0], v=c[1], a=c[2], w=c[3], dw=c[4])
     raise ValueError(f"estimator.kind = {kind!r}: allowed values are {list(KINDS)}")
 

@@ -202,25 +202,69 @@ def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None, t_F_max
         E = _expm_sx(van_loan(c), t_F)
         W, Phi = E[:r, r:], E[:r, :r]
         return -ca.solve(W, ca.mtimes(Phi, xs0))
-    N = horizon_samples(t_F, Ts)
     Acl, G, S = sampled_loop(c, Ts)
-    A_pow, S_pow, G_pow = ca.SX(ca.DM(Acl)), ca.SX(ca.DM(S)), ca.SX(ca.DM(G @ S))  # n = 1
+    return plan_sx(ca.SX(ca.DM(Acl)), ca.SX(ca.DM(G @ S)), ca.SX(ca.DM(S)), horizon_samples(t_F, Ts),
+                   horizon_bits(t_F_max, Ts), xs0)
+
+
+def plan_sx(Acl: ca.SX, GS: ca.SX, S: ca.SX, N: ca.SX, n_bits: int, xs0: ca.SX) -> ca.SX:
+    """delta(0) = -S^N G_N^{-1} A_cl^N x_s(0) of :func:`plan_gain` for a run-time horizon N.
+
+    Parameters
+    ----------
+    Acl, GS, S : casadi.SX
+        The sampled loop of :func:`sampled_loop` (3 x 3, dimensionless): A_cl, G S and S; symbols
+        when the matrices are run-time parameters (``design.tunable``), constants otherwise.
+    N : casadi.SX
+        Horizon [samples], an integer value below 2^n_bits.
+    n_bits : int
+        Stages of the binary powering, ``horizon_bits(t_F_max, Ts)``.
+    xs0 : casadi.SX
+        x_s(0) = [sigma, sigma', sigma''] [m, m/s, m/s^2].
+
+    Returns
+    -------
+    casadi.SX
+        delta(0) [m/s^3 and its integrals: m/s, m/s^2, m/s^3 per row of the chain].
+    """
+    r = Acl.shape[0]
+    A_pow, S_pow, G_pow = Acl, S, GS  # n = 1
     A_acc, S_acc, G_acc = ca.SX.eye(r), ca.SX.eye(r), ca.SX.zeros(r, r)  # n = 0
     rest = N
-    for i in range(horizon_bits(t_F_max, Ts)):
+    for i in range(n_bits):
         bit = rest - 2.0 * ca.floor(rest / 2.0)  # N's bit i, 0 or 1 (exact: N < 2^53)
         take = bit > 0.5
         G_acc = ca.if_else(take, G_acc + ca.mtimes([A_acc, G_pow, S_acc]), G_acc)
         A_acc = ca.if_else(take, ca.mtimes(A_acc, A_pow), A_acc)
         S_acc = ca.if_else(take, ca.mtimes(S_acc, S_pow), S_acc)
         rest = ca.floor(rest / 2.0)
-        if i + 1 < horizon_bits(t_F_max, Ts):
+        if i + 1 < n_bits:
             G_pow = G_pow + ca.mtimes([A_pow, G_pow, S_pow])
             A_pow, S_pow = ca.mtimes(A_pow, A_pow), ca.mtimes(S_pow, S_pow)
     return -ca.mtimes(S_acc, ca.solve(G_acc, ca.mtimes(A_acc, xs0)))
 
 
-def nominal_control(c: Chain, xs: np.ndarray | ca.SX, delta: np.ndarray | ca.SX, active: bool | ca.SX) -> ca.SX:
-    """u_n = -B^T M x_s + B^T delta while active (t <= t_F), else -B^T M x_s."""
-    fb = -ca.mtimes(ca.DM(c.B.T @ c.M), xs)
-    return fb + ca.if_else(active, ca.mtimes(ca.DM(c.B.T), delta), 0)
+def nominal_control(c: Chain | ca.SX, xs: np.ndarray | ca.SX, delta: np.ndarray | ca.SX,
+                    active: bool | ca.SX) -> ca.SX:
+    """u_n = -B^T M x_s + B^T delta while active (t <= t_F), else -B^T M x_s (eq. (14)).
+
+    Parameters
+    ----------
+    c : Chain or casadi.SX
+        The chain, or its feedback gain B^T M (1 x 3 or 3 x 1) [1/s^3, 1/s^2, 1/s] as a
+        run-time parameter (``design.tunable``). B = e_3: B^T delta is delta's last entry.
+    xs : numpy.ndarray or casadi.SX
+        x_s = [sigma, sigma', sigma''] [m, m/s, m/s^2].
+    delta : numpy.ndarray or casadi.SX
+        The plan's delta at this sample (its last entry in m/s^3).
+    active : bool or casadi.SX
+        Whether the plan still acts (sample k < N_F).
+
+    Returns
+    -------
+    casadi.SX
+        u_n [m/s^3].
+    """
+    K_fb = ca.DM(c.B.T @ c.M) if isinstance(c, Chain) else ca.reshape(c, 1, 3)
+    fb = -ca.mtimes(K_fb, xs)
+    return fb + ca.if_else(active, ca.mtimes(ca.DM([[0.0, 0.0, 1.0]]), delta), 0)

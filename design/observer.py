@@ -31,7 +31,25 @@ import numpy as np
 
 @dataclass(frozen=True)
 class GainCheck:
-    """Outcome of the gain condition (13) for gains k1, k2 and bound rho."""
+    """Outcome of the gain condition (13) for gains k1, k2 and bound rho.
+
+    Attributes
+    ----------
+    k1 : float
+        Gain k1, (m/s^3)/(m/s^2)^(1/2) (so that k1^2 is in m/s^4).
+    k2 : float
+        Gain k2, m/s^4.
+    rho : float
+        Bound on |G B Lambda'|, m/s^4.
+    k2_ok, k1_ok : bool
+        k2 > rho; k1 > 1.4 sqrt(k2 + rho).
+    k1_required : float
+        1.4 sqrt(k2 + rho), in the unit of k1.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
 
     k1: float
     k2: float
@@ -42,16 +60,42 @@ class GainCheck:
 
     @property
     def ok(self) -> bool:
+        """Both parts of eq. (13) hold."""
         return self.k1_ok and self.k2_ok
 
     def message(self) -> str:
+        """One line naming the gains, rho [m/s^4] and which part of eq. (13) holds or fails."""
         return (f"super-twisting gains k1 = {self.k1:g}, k2 = {self.k2:g} against rho = {self.rho:g} m/s^4: "
                 f"k2 > rho {'holds' if self.k2_ok else 'FAILS'}; k1 > 1.4 sqrt(k2 + rho) = {self.k1_required:.4g} "
                 f"{'holds' if self.k1_ok else 'FAILS'}")
 
 
 def check_gains(k1: float, k2: float, rho: float) -> GainCheck:
-    """Check eq. (13), reading ``k2 > rho, k1 > 1.4 sqrt(k2 + rho)``."""
+    """Check eq. (13), reading ``k2 > rho, k1 > 1.4 sqrt(k2 + rho)``.
+
+    Parameters
+    ----------
+    k1 : float
+        Gain k1, (m/s^3)/(m/s^2)^(1/2), >= 0.
+    k2 : float
+        Gain k2, m/s^4, >= 0.
+    rho : float
+        Bound on |G B Lambda'|, m/s^4, >= 0.
+
+    Returns
+    -------
+    GainCheck
+        Which part of eq. (13) holds, with the required k1 in (m/s^3)/(m/s^2)^(1/2).
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-finite argument.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
     for name, v in (("k1", k1), ("k2", k2), ("rho", rho)):
         if not math.isfinite(v) or v < 0:
             raise ValueError(f"{name} = {v!r}: allowed range is [0, inf)")
@@ -60,11 +104,37 @@ def check_gains(k1: float, k2: float, rho: float) -> GainCheck:
 
 
 class GainConditionWarning(UserWarning):
-    """The configured gains violate eq. (13) for the configured rho."""
+    """The configured gains violate eq. (13) for the configured rho.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
 
 
 def enforce_gains(k1: float, k2: float, rho: float, strict: bool = False) -> GainCheck:
-    """Warn (or raise ValueError in strict mode) when eq. (13) fails."""
+    """Warn (or raise ValueError in strict mode) when eq. (13) fails.
+
+    Parameters
+    ----------
+    k1, k2, rho : float
+        As for :func:`check_gains`: (m/s^3)/(m/s^2)^(1/2), m/s^4, m/s^4.
+    strict : bool
+        Raise instead of warning.
+
+    Returns
+    -------
+    GainCheck
+
+    Raises
+    ------
+    ValueError
+        In strict mode when eq. (13) fails, and as :func:`check_gains`.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
     chk = check_gains(k1, k2, rho)
     if not chk.ok:
         if strict:
@@ -78,6 +148,29 @@ def design_gains(rho: float, margin: float = 1.5) -> tuple[float, float]:
 
     k1 = 1.5 sqrt(L), k2 = 1.1 L. With margin >= 1 this meets k2 > rho;
     raise margin when k1 must also meet eq. (13): 2.25 L > 1.96 (1.1 L + rho) needs L > 20.85 rho.
+
+    Parameters
+    ----------
+    rho : float
+        Bound on |G B Lambda'|, m/s^4, > 0.
+    margin : float
+        L / rho, >= 1 (dimensionless).
+
+    Returns
+    -------
+    k1, k2 : float
+        1.5 sqrt(L) in (m/s^3)/(m/s^2)^(1/2) and 1.1 L in m/s^4.
+
+    Raises
+    ------
+    ValueError
+        For rho <= 0 or margin < 1 (or non-finite).
+
+    References
+    ----------
+    .. [1] A. Levant, "Sliding order and sliding accuracy in sliding mode control",
+       Int. J. Control 58(6):1247-1263, 1993 (super-twisting gains k1 = 1.5 sqrt(L), k2 = 1.1 L).
+    .. [2] ../shared/spec/model-and-control.md, section 6, eq. (13).
     """
     if not math.isfinite(rho) or rho <= 0:
         raise ValueError(f"rho = {rho!r} m/s^4: allowed range is (0, inf)")
@@ -88,7 +181,29 @@ def design_gains(rho: float, margin: float = 1.5) -> tuple[float, float]:
 
 
 def measure_rho(t: np.ndarray, Lambda: np.ndarray) -> float:
-    """rho = max |dLambda/dt| along a sampled run [m/s^4] (central differences)."""
+    """rho = max |dLambda/dt| along a sampled run [m/s^4] (central differences).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, s, 1-D, at least 3.
+    Lambda : numpy.ndarray
+        Lambda at those times, m/s^3, same shape.
+
+    Returns
+    -------
+    float
+        max |dLambda/dt|, m/s^4.
+
+    Raises
+    ------
+    ValueError
+        For arrays that are not 1-D, of different shapes or shorter than 3.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
     t = np.asarray(t, dtype=float)
     Lambda = np.asarray(Lambda, dtype=float)
     if t.ndim != 1 or t.shape != Lambda.shape or t.size < 3:
@@ -98,7 +213,23 @@ def measure_rho(t: np.ndarray, Lambda: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class Correction:
-    """One observer correction: residual e, estimate z, integrator v1 after it."""
+    """One observer correction: residual e, estimate z, integrator v1 after it.
+
+    Attributes
+    ----------
+    e : casadi.SX
+        Residual s - s_hat, m/s^2.
+    z : casadi.SX
+        Disturbance estimate, m/s^3.
+    v1 : casadi.SX
+        Integrator of eq. (11) after the correction, m/s^3.
+    s_hat : casadi.SX
+        Corrected estimate of s = sigma'', m/s^2.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
 
     e: ca.SX
     z: ca.SX
@@ -115,6 +246,38 @@ def correct(s: ca.SX, s_prior: ca.SX, v1: ca.SX, k1: float, k2: float, Ts: float
               \\quad \\zeta \\in \\operatorname{Sign}(e)
 
     in closed form; ``explicit`` evaluates the correction at the prior.
+
+    Parameters
+    ----------
+    s : casadi.SX
+        Measured s = sigma'', m/s^2.
+    s_prior : casadi.SX
+        Prior estimate of s at this sample, m/s^2.
+    v1 : casadi.SX
+        Integrator before the correction, m/s^3.
+    k1 : float
+        Gain k1, (m/s^3)/(m/s^2)^(1/2).
+    k2 : float
+        Gain k2, m/s^4.
+    Ts : float
+        Sample period, s.
+    scheme : str
+        ``"implicit"`` or ``"explicit"``.
+
+    Returns
+    -------
+    Correction
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``scheme``.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (9)-(11).
+    .. [2] B. Brogliato, A. Polyakov and D. Efimov, "The implicit discretization of the
+       super-twisting sliding-mode control algorithm", IEEE Trans. Autom. Control 65(8):3707-3713, 2020.
     """
     if scheme == "explicit":
         e = s - s_prior
@@ -137,7 +300,28 @@ def correct(s: ca.SX, s_prior: ca.SX, v1: ca.SX, k1: float, k2: float, Ts: float
 
 
 def predict(c: Correction, u_tilde_applied: ca.SX, k2: float, Ts: float, scheme: str) -> tuple[ca.SX, ca.SX]:
-    """Prior of s for the next sample and the integrator to carry: (s_prior, v1)."""
+    """Prior of s for the next sample and the integrator to carry: (s_prior, v1).
+
+    Parameters
+    ----------
+    c : Correction
+        This sample's correction.
+    u_tilde_applied : casadi.SX
+        Virtual control actually applied, m/s^3.
+    k2, Ts, scheme
+        As for :func:`correct`: gain k2 [m/s^4], sample period [s], ``"implicit"`` or ``"explicit"``.
+
+    Returns
+    -------
+    s_prior : casadi.SX
+        Prior of s at the next sample, m/s^2.
+    v1 : casadi.SX
+        Integrator to carry, m/s^3.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    """
     if scheme == "explicit":
         return c.s_hat + Ts * (u_tilde_applied + c.z), c.v1 + Ts * k2 * ca.sign(c.e)
     return c.s_hat + Ts * (u_tilde_applied + c.v1), c.v1

@@ -4,200 +4,59 @@ One human-editable TOML file (``design/actuator.toml``) is loaded into frozen,
 typed dataclasses. Each field's unit and allowed range sit in its metadata,
 so the unit is written in exactly one place and every bad value raises a
 :class:`ValueError` that names the field, the value and what is allowed.
+
+The schema (the section dataclasses with their units, ranges and numpydoc) is in
+:mod:`design.params_schema`; this module loads and validates a file against it and re-exports the
+schema's names, so ``from design.params import Params, Recovery, ...`` keeps working.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from design.params_schema import (
+    INF,
+    T_F_VERIFIED,
+    Certificate,
+    Controller,
+    Domain,
+    Estimator,
+    Fit,
+    Guard,
+    Params,
+    Plant,
+    Recovery,
+    Residual,
+    Sensors,
+    Valve,
+)
+
+__all__ = [
+    "DEFAULT_PATH",
+    "INF",
+    "T_F_VERIFIED",
+    "Certificate",
+    "Controller",
+    "Domain",
+    "Estimator",
+    "Fit",
+    "Guard",
+    "Params",
+    "Plant",
+    "Recovery",
+    "Residual",
+    "Sensors",
+    "Valve",
+    "fit_of",
+    "from_dict",
+    "load",
+]
+
 DEFAULT_PATH = Path(__file__).with_name("actuator.toml")
-
-INF = math.inf
-
-# Hard limits on t_F [s]: the embedded init (design.nominal.delta0_sx) is checked against the
-# definition in long double to 1e-10 relative over the configured [t_F_min, t_F_max] of each
-# profile (tests/test_model_domain.py); below 10 ms the plan's Gramian is near singular.
-T_F_VERIFIED = (0.01, 10.0)
-
-
-def _f(unit: str, lo: float = -INF, hi: float = INF, *, lo_open: bool = False) -> Any:
-    """Field with unit and allowed range ``[lo, hi]`` (``(lo, hi]`` if lo_open)."""
-    return field(metadata={"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open})
-
-
-@dataclass(frozen=True)
-class Plant:
-    """Paper Table I."""
-
-    b_v: float = _f("N/(m/s)", 0.0)
-    k: float = _f("1", 1.0, 1.67)
-    r: float = _f("J/(kg K)", 0.0, lo_open=True)
-    T: float = _f("K", 0.0, lo_open=True)
-    M: float = _f("kg", 0.0, lo_open=True)
-    S: float = _f("m^2", 0.0, lo_open=True)
-    V0: float = _f("m^3", 0.0, lo_open=True)
-    F_max: float = _f("N", 0.0, lo_open=True)
-    y_stop: float = _f("m", 0.0, lo_open=True)
-    k_stop: float = _f("N/m", 0.0)
-    c_stop: float = _f("N/(m/s)", 0.0)
-
-
-@dataclass(frozen=True)
-class Domain:
-    """Operating domain of the paper's section II."""
-
-    y_max: float = _f("m", 0.0, lo_open=True)
-    v_max: float = _f("m/s", 0.0, lo_open=True)
-    p_min: float = _f("Pa", 0.0, lo_open=True)
-    p_max: float = _f("Pa", 0.0, lo_open=True)
-    u_max: float = _f("V", 0.0, lo_open=True)
-
-
-@dataclass(frozen=True)
-class Valve:
-    """ISO 6358 bench valve (valve-model.md)."""
-
-    p_s: float = _f("Pa", 0.0, lo_open=True)
-    p_a: float = _f("Pa", 0.0, lo_open=True)
-    rho0: float = _f("kg/m^3", 0.0, lo_open=True)
-    T0: float = _f("K", 0.0, lo_open=True)
-    b: float = _f("1", 0.0, 1.0, lo_open=True)
-    C_max: float = _f("m^3/(s Pa)", 0.0, lo_open=True)
-    C_leak: float = _f("m^3/(s Pa)", 0.0)
-
-
-@dataclass(frozen=True)
-class Controller:
-    """Design constants of the controller (paper sections III-IV)."""
-
-    Ts: float = _f("s", 0.0, 0.1, lo_open=True)
-    t_F: float = _f("s", 0.0, lo_open=True)
-    t_F_min: float = _f("s", T_F_VERIFIED[0], T_F_VERIFIED[1])
-    t_F_max: float = _f("s", T_F_VERIFIED[0], T_F_VERIFIED[1])
-    Q_diag: tuple[float, float, float] = _f("1", 0.0, lo_open=True)
-    k1: float = _f("(m/s^3)/(m/s^2)^(1/2)", 0.0, lo_open=True)
-    k2: float = _f("m/s^4", 0.0, lo_open=True)
-    rho: float = _f("m/s^4", 0.0)
-    observer: str = field(metadata={"unit": "", "choices": ("implicit", "explicit")})
-    z_extrapolation: float = _f("samples", 0.0, 2.0)
-    K_ism: float = _f("m/s^3", 0.0, lo_open=True)
-    phi_floor: float = _f("(m/s^3)/V", 0.0, lo_open=True)
-    decomposition: str = field(metadata={"unit": "", "choices": ("model", "acceleration")})
-
-
-@dataclass(frozen=True)
-class Estimator:
-    """The state estimator inside the step (design.estimator): what gives the law y', y''."""
-
-    kind: str = field(metadata={"unit": "", "choices": ("measured", "levant", "eso")})
-    L: float = _f("m/s^3", 0.0, lo_open=True)
-    q_w: float = _f("(m/s^5)^2/Hz", 0.0, lo_open=True)
-    q_j: float = _f("(m/s^3)^2/Hz", 0.0)
-    sigma_y: float = _f("m", 0.0)
-    q_y: float = _f("m", 0.0)
-
-
-@dataclass(frozen=True)
-class Sensors:
-    """The bench's sensors as the simulated bench produces them (truth side; harness.sensors)."""
-
-    y_quant: float = _f("m", 0.0)
-    y_noise: float = _f("m", 0.0)
-    p_noise: float = _f("Pa", 0.0)
-    p_offset: float = _f("Pa", 0.0)
-    delay: int = _f("samples", 0, 10)
-
-
-@dataclass(frozen=True)
-class Recovery:
-    """Saturation-aware recovery law, used while the predefined-time plan cannot be followed.
-
-    Linear region: :math:`s^3 + k_a s^2 + k_a k_v s + k_a k_v k_p`; Hurwitz iff k_a > k_p.
-    """
-
-    k_p: float = _f("1/s", 0.0, lo_open=True)
-    k_v: float = _f("1/s", 0.0, lo_open=True)
-    k_a: float = _f("1/s", 0.0, lo_open=True)
-    v_lim: float = _f("m/s", 0.0, lo_open=True)
-    a_lim: float = _f("m/s^2", 0.0, lo_open=True)
-    exit_sigma: float = _f("m", 0.0, lo_open=True)
-    exit_dsigma: float = _f("m/s", 0.0, lo_open=True)
-    exit_ddsigma: float = _f("m/s^2", 0.0, lo_open=True)
-    t_replan: float = _f("s", 0.0, lo_open=True)
-    y_contact: float = _f("m", 0.0, lo_open=True)
-
-
-@dataclass(frozen=True)
-class Guard:
-    """Plausibility limits the embedded step checks before using an input."""
-
-    p_lo: float = _f("Pa", 0.0, lo_open=True)
-    p_hi: float = _f("Pa", 0.0, lo_open=True)
-    y_abs: float = _f("m", 0.0, lo_open=True)
-    v_abs: float = _f("m/s", 0.0, lo_open=True)
-    a_abs: float = _f("m/s^2", 0.0, lo_open=True)
-    y_ref_abs: float = _f("m", 0.0, lo_open=True)
-    dy_ref_abs: float = _f("m/s", 0.0, lo_open=True)
-    ddy_ref_abs: float = _f("m/s^2", 0.0, lo_open=True)
-    dddy_ref_abs: float = _f("m/s^3", 0.0, lo_open=True)
-    ref_jump: float = _f("m", 0.0, lo_open=True)
-
-
-@dataclass(frozen=True)
-class Certificate:
-    """Settings of the relative-degree certificate."""
-
-    phi_min: float = _f("(m/s^3)/V", 0.0, lo_open=True)
-    grid: int = _f("1", 3, 401)
-    boxes: int = _f("1", 2, 400)
-
-
-@dataclass(frozen=True)
-class Residual:
-    """Residual of one polynomial fit against the ISO 6358 characteristic."""
-
-    max_abs: float = _f("kg/s or kg/(s V)", 0.0)
-    rms_abs: float = _f("kg/s or kg/(s V)", 0.0)
-    max_rel: float = _f("1", 0.0)
-    rms_rel: float = _f("1", 0.0)
-
-
-@dataclass(frozen=True)
-class Fit:
-    """5th-order flow polynomials, ascending coefficients, argument p in bar.
-
-    ``phi`` gives kg/s, ``psi_pos`` and ``psi_neg`` give kg/(s V).
-    """
-
-    phi: tuple[float, ...] = _f("kg/s per bar^i")
-    psi_pos: tuple[float, ...] = _f("kg/(s V) per bar^i")
-    psi_neg: tuple[float, ...] = _f("kg/(s V) per bar^i")
-    residual_phi: Residual = field(metadata={"unit": ""})
-    residual_psi_pos: Residual = field(metadata={"unit": ""})
-    residual_psi_neg: Residual = field(metadata={"unit": ""})
-    psi_positive_bar: tuple[float, float] = _f("bar")
-
-
-@dataclass(frozen=True)
-class Params:
-    """Everything the design uses, as loaded from the TOML file."""
-
-    plant: Plant
-    domain: Domain
-    valve: Valve
-    controller: Controller
-    recovery: Recovery
-    guard: Guard
-    certificate: Certificate
-    estimator: Estimator
-    sensors: Sensors
-    fit: Fit | None
-    source: str = ""
-    profile: str = ""
 
 
 def _check_number(name: str, value: Any, meta: dict[str, Any]) -> float:
@@ -319,6 +178,26 @@ def from_dict(data: dict[str, Any], source: str = "<dict>", profile: str | None 
     """Validate a parsed TOML document and build :class:`Params`.
 
     ``profile`` (e.g. ``"paper"``) replaces values by those of ``[profile.<name>]``.
+
+    Parameters
+    ----------
+    data : dict of str to Any
+        The parsed document, values in the units of each field (SI; fits per bar^i).
+    source : str
+        Where it came from, kept in :attr:`Params.source`.
+    profile : str, optional
+        Name of a ``[profile.<name>]`` table to apply.
+
+    Returns
+    -------
+    Params
+        The validated parameters (SI units).
+
+    Raises
+    ------
+    ValueError
+        On a missing or unknown section or key, a value out of its range or a violated relation
+        between fields; the message names the field.
     """
     if profile is not None:
         data = _apply_profile(data, profile)
@@ -344,6 +223,20 @@ def from_dict(data: dict[str, Any], source: str = "<dict>", profile: str | None 
 def load(path: str | Path = DEFAULT_PATH, *, require_fit: bool = True, profile: str | None = None) -> Params:
     """Load and validate the parameter file.
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The TOML file (default ``design/actuator.toml``).
+    require_fit : bool
+        Raise when the file has no ``[fit]``.
+    profile : str, optional
+        Name of a ``[profile.<name>]`` table to apply (e.g. ``"paper"``).
+
+    Returns
+    -------
+    Params
+        The validated parameters (SI units; fits in kg/s and kg/(s V) per bar^i).
+
     Raises
     ------
     ValueError
@@ -361,12 +254,29 @@ def load(path: str | Path = DEFAULT_PATH, *, require_fit: bool = True, profile: 
         raise ValueError(f"parameter file {str(path)!r}: not valid TOML ({exc})") from None
     p = from_dict(data, source=str(path), profile=profile)
     if require_fit and p.fit is None:
-        raise ValueError(f"[fit] in {str(path)!r}: missing; run `python -m design fit` to identify the polynomials")
+        raise ValueError(f"[fit] in {str(path)!r}: missing; run `python -m harness.design_cli fit` to identify the "
+                         "polynomials")
     return p
 
 
 def fit_of(p: Params) -> Fit:
-    """The fitted polynomials, or a clear error when the file has none."""
+    """The fitted polynomials, or a clear error when the file has none.
+
+    Parameters
+    ----------
+    p : Params
+        Loaded parameters.
+
+    Returns
+    -------
+    Fit
+        ``p.fit``: ascending coefficients in p [bar]; phi in kg/s, psi in kg/(s V).
+
+    Raises
+    ------
+    ValueError
+        When ``p.fit`` is None.
+    """
     if p.fit is None:
-        raise ValueError("[fit]: missing; run `python -m design fit` to identify the polynomials")
+        raise ValueError("[fit]: missing; run `python -m harness.design_cli fit` to identify the polynomials")
     return p.fit

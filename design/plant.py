@@ -28,6 +28,25 @@ class ControlAffine:
 
     ``g`` may depend on the symbol ``su`` (sign of u, +1 or -1): the valve's
     flow gain differs between filling and exhausting.
+
+    Attributes
+    ----------
+    x : casadi.SX
+        State symbols [p_N, p_P, v, y], 4 x 1, in Pa, Pa, m/s, m.
+    su : casadi.SX
+        Symbol of sign u, +1 or -1 (dimensionless).
+    f : casadi.SX
+        Drift, 4 x 1, in Pa/s, Pa/s, m/s^2, m/s.
+    g : casadi.SX
+        Input field, 4 x 1, in Pa/(s V), Pa/(s V), (m/s^2)/V, m/(s V).
+    d : casadi.SX
+        Disturbance direction of F_ext, 4 x 1, in Pa/(s N), Pa/(s N), (m/s^2)/N, m/(s N).
+    h : casadi.SX
+        Output y, in m.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1) (control-affine form).
     """
 
     x: ca.SX
@@ -39,19 +58,73 @@ class ControlAffine:
 
 
 def psi_of_sign(params: Params, p: ca.SX, s: ca.SX) -> ca.SX:
-    """psi(p, s) for s in {+1, -1}: the polynomial of the port that ``s`` opens."""
+    """psi(p, s) for s in {+1, -1}: the polynomial of the port that ``s`` opens.
+
+    Parameters
+    ----------
+    params : Params
+        Parameters with the ``[fit]`` polynomials (ascending coefficients, argument in bar).
+    p : casadi.SX
+        Chamber pressure, Pa (converted to bar by :func:`design.valve.polyval`).
+    s : casadi.SX
+        sign w of the chamber's voltage, +1 or -1 (dimensionless).
+
+    Returns
+    -------
+    casadi.SX
+        Flow gain psi(p, s), kg/(s V).
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 2 (q(p, w) = phi(p) + psi(p, sign w) w);
+       ../shared/spec/valve-model.md.
+    """
     fit = fit_of(params)
     return 0.5 * (1 + s) * polyval(fit.psi_pos, p) + 0.5 * (1 - s) * polyval(fit.psi_neg, p)
 
 
 def volumes(params: Params, y: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """Chamber volumes V_P(y), V_N(y) [m^3]."""
+    """Chamber volumes V_P(y), V_N(y) [m^3].
+
+    Parameters
+    ----------
+    params : Params
+        Plant constants V0 [m^3] and S [m^2].
+    y : casadi.SX
+        Carriage position, m.
+
+    Returns
+    -------
+    V_P, V_N : casadi.SX
+        :math:`V_0 + S y` and :math:`V_0 - S y`, m^3.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1).
+    """
     pl = params.plant
     return pl.V0 + pl.S * y, pl.V0 - pl.S * y
 
 
 def actuator(params: Params) -> ControlAffine:
-    """The actuator of eq. (1) with the fitted flow polynomials, as CasADi SX."""
+    """The actuator of eq. (1) with the fitted flow polynomials, as CasADi SX.
+
+    Parameters
+    ----------
+    params : Params
+        Table I constants (SI) and the ``[fit]`` flow polynomials (kg/s, kg/(s V)).
+
+    Returns
+    -------
+    ControlAffine
+        x = [p_N, p_P, v, y] [Pa, Pa, m/s, m], f [Pa/s, Pa/s, m/s^2, m/s], g per volt,
+        d = [0, 0, -1/M, 0] [(m/s^2)/N], h = y [m].
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1) and Table I.
+    .. [2] The paper, eq. (1) and Table I.
+    """
     pl = params.plant
     fit = fit_of(params)
     x = ca.SX.sym("x", 4)
@@ -83,6 +156,37 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
     ``spread`` overrides truth parameters for robustness studies (numbers or
     symbols): any of ``M, b_v, V0, S, T`` in Table I units, and the factors
     ``phi_scale``, ``psi_scale`` [1] on the leakage and on the opening flow.
+
+    Parameters
+    ----------
+    params : Params
+        Table I constants, domain (u_max [V], p_min, p_max [Pa]), valve (p_s, p_a [Pa]) and fits.
+    x : casadi.SX
+        State [p_N, p_P, v, y], in Pa, Pa, m/s, m.
+    u : casadi.SX
+        Control voltage, V (clipped to +-u_max).
+    F_ext : casadi.SX
+        External force, N.
+    valve : str
+        ``"poly"`` or ``"iso"``.
+    spread : dict of str to casadi.SX or float, optional
+        Truth parameter overrides: M [kg], b_v [N/(m/s)], V0 [m^3], S [m^2], T [K], phi_scale and
+        psi_scale [1].
+
+    Returns
+    -------
+    casadi.SX
+        dx/dt, 4 x 1, in Pa/s, Pa/s, m/s^2, m/s (end stops included).
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``spread`` key or ``valve``.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1).
+    .. [2] ../shared/spec/valve-model.md (ISO 6358 bench valve).
     """
     sp = dict(spread or {})
     unknown = sorted(set(sp) - {"M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale"})

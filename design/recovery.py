@@ -38,14 +38,45 @@ def _sat(x: ca.SX, lim: float) -> ca.SX:
 
 
 def recovery_control(rec: Recovery, xs: ca.SX) -> ca.SX:
-    """u_n of the recovery cascade for x_s = [sigma, sigma', sigma''] [m, m/s, m/s^2], in m/s^3."""
+    """u_n of the recovery cascade for x_s = [sigma, sigma', sigma''] [m, m/s, m/s^2], in m/s^3.
+
+    Parameters
+    ----------
+    rec : Recovery
+        Gains k_p, k_v, k_a [1/s] and limits v_lim [m/s], a_lim [m/s^2].
+    xs : casadi.SX
+        x_s = [sigma, sigma', sigma''], in m, m/s, m/s^2.
+
+    Returns
+    -------
+    casadi.SX
+        u_n, m/s^3.
+
+    References
+    ----------
+    .. [1] ../shared/spec/model-and-control.md, sections 4-5, eq. (6) (the triple integrator
+       x_s = [sigma, sigma', sigma'']).
+    """
     v_cmd = -_sat(rec.k_p * xs[0], rec.v_lim)
     a_cmd = _sat(rec.k_v * (v_cmd - xs[1]), rec.a_lim)
     return rec.k_a * (a_cmd - xs[2])
 
 
 def in_exit_box(rec: Recovery, xs: ca.SX) -> ca.SX:
-    """1 where |sigma|, |sigma'|, |sigma''| are all below their exit bounds."""
+    """1 where |sigma|, |sigma'|, |sigma''| are all below their exit bounds.
+
+    Parameters
+    ----------
+    rec : Recovery
+        Exit bounds exit_sigma [m], exit_dsigma [m/s], exit_ddsigma [m/s^2].
+    xs : casadi.SX
+        x_s = [sigma, sigma', sigma''], in m, m/s, m/s^2.
+
+    Returns
+    -------
+    casadi.SX
+        1 inside the exit box, 0 outside (dimensionless).
+    """
     lims = (rec.exit_sigma, rec.exit_dsigma, rec.exit_ddsigma)
     ok = ca.fabs(xs[0]) < lims[0]
     for i in (1, 2):
@@ -54,5 +85,16 @@ def in_exit_box(rec: Recovery, xs: ca.SX) -> ca.SX:
 
 
 def linear_poles(rec: Recovery) -> np.ndarray:
-    """Poles of the unsaturated recovery loop [1/s]."""
+    """Poles of the unsaturated recovery loop [1/s].
+
+    Parameters
+    ----------
+    rec : Recovery
+        Gains k_p, k_v, k_a, 1/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Roots of :math:`s^3 + k_a s^2 + k_a k_v s + k_a k_v k_p`, 1/s (complex).
+    """
     return np.roots([1.0, rec.k_a, rec.k_a * rec.k_v, rec.k_a * rec.k_v * rec.k_p])

@@ -8,15 +8,20 @@ The bench valve is the simulated truth. The controller's model is the
     q(p, w) = \\varphi(p) + \\psi(p, \\operatorname{sign} w)\\, w
 
 with :math:`\\psi(p,+) = (q(p, 10) - q(p, 0))/10` and
-:math:`\\psi(p,-) = (q(p, 0) - q(p, -10))/10`.
+:math:`\\psi(p,-) = (q(p, 0) - q(p, -10))/10`. Writing the fit into the parameter file and
+plotting it are harness's (:mod:`harness.valve_fit`).
+
+References
+----------
+.. [1] ISO 6358-1:2013, *Pneumatic fluid power -- Determination of flow-rate characteristics of
+   components using compressible fluids*, part 1 (sonic conductance C, critical pressure ratio b).
+.. [2] ``../shared/spec/valve-model.md``: the bench valve and its 5th-order fit.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -26,15 +31,31 @@ from design.params import Fit, Params, Residual, Valve
 BAR = 1e5  # Pa per bar: the polynomials take the pressure in bar
 FIT_ORDER = 5
 FIT_POINTS = 601
-FIT_BEGIN = "# --- BEGIN FIT"
-FIT_END = "# --- END FIT ---"
 
 
 def orifice(valve: Valve, T: float, p_from: ca.SX, p_to: ca.SX) -> ca.SX:
     """Signed ISO 6358 mass flow per unit conductance from ``p_from`` to ``p_to``.
 
-    Returns kg/(s m^3/(s Pa)) = kg/m^3 * Pa: multiply by a conductance to get kg/s.
     The roles of upstream and downstream swap, and the sign flips, for reverse flow.
+
+    Parameters
+    ----------
+    valve : design.params.Valve
+        Critical pressure ratio ``b`` [1], reference density ``rho0`` [kg/m^3] at ``T0`` [K].
+    T : float
+        Gas temperature [K].
+    p_from, p_to : casadi.SX
+        Pressures on either side of the orifice [Pa].
+
+    Returns
+    -------
+    casadi.SX
+        Flow per unit sonic conductance [kg/(s m^3/(s Pa))] = [kg/m^3 Pa], positive from ``p_from`` to
+        ``p_to``: multiply by a conductance [m^3/(s Pa)] to get kg/s.
+
+    References
+    ----------
+    .. [1] ISO 6358-1:2013, eq. for subsonic and choked flow through a component of sonic conductance C.
     """
     hi = ca.fmax(p_from, p_to)
     lo = ca.fmin(p_from, p_to)
@@ -45,7 +66,32 @@ def orifice(valve: Valve, T: float, p_from: ca.SX, p_to: ca.SX) -> ca.SX:
 
 
 def bench_flow(valve: Valve, T: float, u_max: float, p: ca.SX, w: ca.SX) -> ca.SX:
-    """Chamber inflow [kg/s] of the bench valve at pressure ``p`` [Pa], voltage ``w`` [V]."""
+    """Chamber inflow of the bench valve (the simulated truth).
+
+    Parameters
+    ----------
+    valve : design.params.Valve
+        Supply and exhaust pressures ``p_s``, ``p_a`` [Pa], conductances ``C_max`` and ``C_leak``
+        [m^3/(s Pa)], ISO 6358 constants.
+    T : float
+        Gas temperature [K].
+    u_max : float
+        Saturation of the spool voltage [V].
+    p : casadi.SX
+        Chamber pressure [Pa].
+    w : casadi.SX
+        Valve voltage [V]; clipped to [-u_max, u_max].
+
+    Returns
+    -------
+    casadi.SX
+        Mass flow into the chamber [kg/s]: leakage both ways plus the opening towards supply
+        (w > 0) or exhaust (w < 0).
+
+    References
+    ----------
+    .. [1] ``../shared/spec/valve-model.md``, "ISO 6358 orifices" and "bench valve".
+    """
     w = ca.fmin(ca.fmax(w, -u_max), u_max)  # the spool saturates mechanically
     q_in = orifice(valve, T, valve.p_s, p)
     q_out = orifice(valve, T, p, valve.p_a)
@@ -60,7 +106,22 @@ def _bench_function(valve: Valve, T: float, u_max: float) -> ca.Function:
 
 
 def bench_flow_numeric(params: Params, p: np.ndarray, w: np.ndarray | float) -> np.ndarray:
-    """Vectorised :func:`bench_flow` for numbers: p [Pa], w [V] -> q [kg/s]."""
+    """Vectorised :func:`bench_flow` for numbers.
+
+    Parameters
+    ----------
+    params : design.params.Params
+        The parameter set (valve, plant temperature T [K], domain u_max [V]).
+    p : numpy.ndarray
+        Chamber pressures [Pa].
+    w : numpy.ndarray or float
+        Valve voltages [V], broadcast to ``p``'s shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        Chamber inflow [kg/s], flat, one per pressure.
+    """
     p = np.atleast_1d(np.asarray(p, dtype=float))
     w = np.broadcast_to(np.asarray(w, dtype=float), p.shape)
     f = _bench_function(params.valve, params.plant.T, params.domain.u_max)
@@ -69,7 +130,25 @@ def bench_flow_numeric(params: Params, p: np.ndarray, w: np.ndarray | float) -> 
 
 
 def characteristic(params: Params, p: np.ndarray) -> dict[str, np.ndarray]:
-    """phi [kg/s], psi_pos and psi_neg [kg/(s V)] of the bench valve at p [Pa]."""
+    """Static characteristic of the bench valve, the data the polynomials are fitted to.
+
+    Parameters
+    ----------
+    params : design.params.Params
+        The parameter set.
+    p : numpy.ndarray
+        Chamber pressures [Pa].
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``phi`` = q(p, 0) [kg/s]; ``psi_pos`` = (q(p, u_max) - q(p, 0)) / u_max and ``psi_neg`` =
+        (q(p, 0) - q(p, -u_max)) / u_max [kg/(s V)].
+
+    References
+    ----------
+    .. [1] ``../shared/spec/valve-model.md``: q(p, w) = phi(p) + psi(p, sign w) w.
+    """
     um = params.domain.u_max
     q0 = bench_flow_numeric(params, p, 0.0)
     qp = bench_flow_numeric(params, p, um)
@@ -78,7 +157,20 @@ def characteristic(params: Params, p: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def polyval(coeffs: tuple[float, ...] | np.ndarray, p_pa: ca.SX | np.ndarray) -> ca.SX | np.ndarray:
-    """Evaluate an ascending polynomial in bar at ``p_pa`` [Pa] (Horner form)."""
+    """Evaluate an ascending polynomial in bar at a pressure in Pa (Horner form).
+
+    Parameters
+    ----------
+    coeffs : tuple of float or numpy.ndarray
+        Ascending coefficients; the argument is the pressure in bar.
+    p_pa : casadi.SX or numpy.ndarray
+        Pressure [Pa].
+
+    Returns
+    -------
+    casadi.SX or numpy.ndarray
+        The polynomial's value, in the unit of the coefficients (kg/s for phi, kg/(s V) for psi).
+    """
     x = p_pa / BAR
     acc = coeffs[-1]
     for c in coeffs[-2::-1]:
@@ -128,6 +220,22 @@ def fit(params: Params) -> FitResult:
 
     The fit is over ``[domain.p_min, domain.p_max]`` at ``FIT_POINTS`` evenly
     spaced pressures; deterministic, so the coefficients are reproducible.
+
+    Parameters
+    ----------
+    params : design.params.Params
+        The parameter set (bench valve and pressure domain [Pa]; its own ``fit`` is not used).
+
+    Returns
+    -------
+    FitResult
+        The polynomials (ascending, argument in bar; phi in kg/s, psi in kg/(s V)) with their
+        residuals and the interval [bar] where both psi fits are positive, plus the pressures [Pa]
+        and the characteristic they were fitted to.
+
+    References
+    ----------
+    .. [1] ``../shared/spec/valve-model.md``: the 5th-order fit of the bench valve's characteristic.
     """
     d = params.domain
     p = np.linspace(d.p_min, d.p_max, FIT_POINTS)
@@ -150,67 +258,3 @@ def fit(params: Params) -> FitResult:
         psi_positive_bar=interval,
     )
     return FitResult(fit=result, p=p, truth=truth)
-
-
-def _toml_list(values: tuple[float, ...]) -> str:
-    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
-
-
-def fit_block(f: Fit) -> str:
-    """The TOML text of the [fit] table, with its FIT markers."""
-    lines = [
-        f"{FIT_BEGIN} (generated by `python -m design fit`; do not edit by hand) ---",
-        "[fit]                   # ascending coefficients, argument p in bar",
-        f"phi = {_toml_list(f.phi)}          # kg/s",
-        f"psi_pos = {_toml_list(f.psi_pos)}  # kg/(s V), u > 0 (supply port)",
-        f"psi_neg = {_toml_list(f.psi_neg)}  # kg/(s V), u < 0 (exhaust port)",
-        f"psi_positive_bar = {_toml_list(f.psi_positive_bar)}  # bar: both psi fits > 0 here",
-    ]
-    for name in ("phi", "psi_pos", "psi_neg"):
-        r: Residual = getattr(f, f"residual_{name}")
-        lines.append(f"[fit.residual_{name}]  # max/rms abs in the fit's unit; rel = abs / scale of the characteristic")
-        lines += [f"max_abs = {r.max_abs!r}", f"rms_abs = {r.rms_abs!r}",
-                  f"max_rel = {r.max_rel!r}", f"rms_rel = {r.rms_rel!r}"]
-    lines.append(FIT_END)
-    return "\n".join(lines)
-
-
-def write_fit(path: Path, f: Fit) -> None:
-    """Replace the FIT block of the parameter file, atomically, keeping the rest."""
-    text = path.read_text()
-    pattern = re.compile(re.escape(FIT_BEGIN) + r".*?" + re.escape(FIT_END), re.S)
-    if not pattern.search(text):
-        raise ValueError(f"parameter file {str(path)!r}: no '{FIT_BEGIN} ... {FIT_END}' block to write the fit into")
-    new = pattern.sub(lambda _: fit_block(f), text)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(new)
-    tmp.replace(path)
-
-
-def plot_fit(result: FitResult, path: Path) -> None:
-    """Characteristic against fit, with residuals, as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    pb = result.p / BAR
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
-    labels = {"phi": ("phi(p)", "kg/s"), "psi_pos": ("psi(p, +)", "kg/(s V)"), "psi_neg": ("psi(p, -)", "kg/(s V)")}
-    for j, (name, (title, unit)) in enumerate(labels.items()):
-        q = result.truth[name]
-        qf = np.asarray(polyval(getattr(result.fit, name), result.p))
-        axes[0, j].plot(pb, q, "k-", label="ISO 6358 bench valve")
-        axes[0, j].plot(pb, qf, "r--", label="5th-order fit")
-        axes[0, j].set_title(f"{title} [{unit}]")
-        axes[0, j].grid(True)
-        axes[1, j].plot(pb, qf - q, "b-")
-        axes[1, j].set_ylabel(f"fit - valve [{unit}]")
-        axes[1, j].set_xlabel("chamber pressure p [bar]")
-        axes[1, j].grid(True)
-    axes[0, 0].legend()
-    fig.suptitle("Servodistributor flow characteristic and its polynomial fit")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

@@ -9,6 +9,10 @@
  * linearly interpolated, so the run is deterministic; the reference is
  * y_ref = 0.04 sin(t) m. Each printed row holds the inputs at full precision so
  * a test can replay them through the symbolic controller.
+ *
+ * The parameters are the generated defaults (pt3sm_params_default, from the TOML); a
+ * retuned copy would go through pt3sm_set_params. init refuses bad arguments with a
+ * fault bit, which a real loop must check before it drives the valve.
  */
 #include <math.h>
 #include <stdio.h>
@@ -70,12 +74,15 @@ int main(int argc, char **argv)
     pt3sm_ref r;
     ism3_meas mi;
     ism3_ref ri;
+    const pt3sm_identity *id = pt3sm_identify();
     long k;
 
     if (steps < 1 || every < 1) {
         fprintf(stderr, "usage: %s [steps >= 1 [every >= 1]]\n", argv[0]);
         return 2;
     }
+    printf("# pt3sm: generator %s, CasADi %s, parameters %s, %u-bit reals, state %u B\n", id->generator_version,
+           id->casadi_version, id->params_digest, (unsigned)id->real_bits, (unsigned)id->state_bytes);
     printf("# k t p_N p_P v y a y_ref dy_ref ddy_ref dddy_ref u_pt3sm status_pt3sm u_ism3 status_ism3\n");
     for (k = 0; k < steps; ++k) {
         double t = (double)k * PT3SM_TS;
@@ -86,8 +93,12 @@ int main(int argc, char **argv)
         mi.p_N = m.p_N; mi.p_P = m.p_P; mi.v = m.v; mi.y = m.y; mi.a = m.a;
         ri.y_ref = r.y_ref; ri.dy_ref = r.dy_ref; ri.ddy_ref = r.ddy_ref; ri.dddy_ref = r.dddy_ref;
         if (k == 0) {
-            pt3sm_init(&pt, PT3SM_T_F_NOMINAL, &m, &r);
-            ism3_init(&ism, ISM3_T_F_NOMINAL, &mi, &ri);
+            uint32_t s0 = pt3sm_init(&pt, &pt3sm_params_default, PT3SM_T_F_NOMINAL, &m, &r);
+            uint32_t s1 = ism3_init(&ism, &ism3_params_default, ISM3_T_F_NOMINAL, &mi, &ri);
+            if ((s0 & PT3SM_STATUS_FAULT_MASK) != 0u || (s1 & ISM3_STATUS_FAULT_MASK) != 0u) {
+                fprintf(stderr, "init refused: status %#lx, %#lx\n", (unsigned long)s0, (unsigned long)s1);
+                return 1;
+            }
         }
         st_pt = pt3sm_step(&pt, &m, &r, &pt_out);
         st_ism = ism3_step(&ism, &mi, &ri, &ism_out);

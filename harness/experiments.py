@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from codegen.cli import Parser
 from design import params as params_mod
-from design.cli import Parser
 from design.params import Params
 from harness.simulate import (
     CONSTANT,
@@ -77,7 +77,7 @@ class Case:
 def make_controller(params: Params, kind: str, backend: str) -> ControllerLike:
     """The symbolic CasADi controller, or the compiled C one (harness.sil)."""
     if backend == "symbolic":
-        return SymbolicController(params, kind)
+        return SymbolicController(kind, params=params)
     if backend == "c":
         from harness.sil import CController  # type: ignore[attr-defined]
 
@@ -220,7 +220,7 @@ def gain_study(paper: Params, tuned: Params, out: Path, duration: float) -> str:
     for name, q in variants:
         print(f"gain study: {name}", flush=True)
         try:
-            r = simulate(q, SymbolicController(q, "proposed"), t_F=2.0, duration=duration, reference=SINE,
+            r = simulate(q, SymbolicController("proposed", params=q), t_F=2.0, duration=duration, reference=SINE,
                          force=PAPER_FORCE, label=name)
             m = metrics(r, q.controller.Ts)
             lines.append(f"| {name} | {m['max_sigma_after_tF_0.1'] * 1e3:.4g} | {m['total_variation_u']:.4g} | "

@@ -4,7 +4,9 @@ The plant is integrated between samples by CVODES (BDF, Newton), an
 error-controlled integrator suited to the stiff pressure dynamics, with
 ``RTOL`` and ``ATOL`` below. The input is held over each sample (ZOH).
 Any controller with ``init(t_F, meas, ref)`` and ``step(meas, ref) -> (u, diag)``
-plugs in: the symbolic CasADi step here, or the compiled C step (harness.sil).
+plugs in: the symbolic CasADi step (``SymbolicController(kind, params=...)``, from
+harness.symbolic), or the compiled C step (harness.sil). The figures of a run (:func:`metrics`) are
+those of harness.metrics, the definition the fast simulator accumulates in its loop.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from scipy.optimize import brentq
 from design import control_law
 from design.params import Params
 from design.plant import truth_rhs
+from harness import metrics as _metrics
+from harness.symbolic import SymbolicController  # noqa: F401  (re-exported: the default controller)
 
 # Integrator tolerances of the reference harness; closed-loop comparisons derive theirs from these.
 RTOL = 1e-10
@@ -31,13 +35,6 @@ class ControllerLike(Protocol):
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> None: ...
 
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]: ...
-
-
-def SymbolicController(params: Params, kind: str = "proposed") -> ControllerLike:
-    """The CasADi init/step Functions with the state kept in Python (harness.sil's twin of the C one)."""
-    from harness.sil import SymbolicController as Twin
-
-    return Twin(kind, params=params)
 
 
 @dataclass(frozen=True)
@@ -66,12 +63,12 @@ class Force:
     ``pulse_ramp`` s from ``pulse_end`` (raised-cosine edges, so F_ext' stays finite).
     """
 
-    amp: float = 500.0
-    omega: float = 0.5
-    pulse: float = 0.0
-    pulse_start: float = 0.0
-    pulse_end: float = 0.0
-    pulse_ramp: float = 0.05
+    amp: float = 500.0        # N
+    omega: float = 0.5        # rad/s
+    pulse: float = 0.0        # N
+    pulse_start: float = 0.0  # s
+    pulse_end: float = 0.0    # s
+    pulse_ramp: float = 0.05  # s
 
     def __post_init__(self) -> None:
         if self.pulse != 0.0 and not (self.pulse_ramp > 0 and self.pulse_end >= self.pulse_start + self.pulse_ramp):
@@ -270,22 +267,19 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
 
 
 def metrics(run: Run, Ts: float) -> dict[str, float]:
-    """The paper-comparison figures of one run (SI units; sigma in m)."""
-    k_tf = min(int(round(run.t_F / Ts)), len(run.t) - 1)
-    xs_tf = np.array([run.d("sigma")[k_tf], run.d("dsigma")[k_tf], run.d("ddsigma")[k_tf]])
-    after = run.t > run.t_F
-    after_settle = run.t > run.t_F + 0.1
-    sigma = run.x[:, 3] - run.ref[:, 0]
-    sat = (run.diag[:, control_law.DIAG_NAMES.index("status")].astype(int) & control_law.STATUS_SATURATED) != 0
-    return {
-        "sigma_tF": float(abs(sigma[k_tf])),
-        "xs_tF_norm": float(np.linalg.norm(xs_tf)),
-        "max_sigma_after_tF": float(np.max(np.abs(sigma[after]))) if after.any() else float("nan"),
-        "max_sigma_after_tF_0.1": float(np.max(np.abs(sigma[after_settle]))) if after_settle.any() else float("nan"),
-        "rms_sigma_after_tF": float(np.sqrt(np.mean(sigma[after] ** 2))) if after.any() else float("nan"),
-        "total_variation_u": float(np.sum(np.abs(np.diff(run.u)))),
-        "energy_u2": float(np.sum(run.u**2) * Ts),
-        "time_saturated": float(np.sum(sat) * Ts),
-        "p_min": float(run.x[:, :2].min()),
-        "p_max": float(run.x[:, :2].max()),
-    }
+    """The paper-comparison figures of one run (harness.metrics, as the fast simulator accumulates them).
+
+    Parameters
+    ----------
+    run : Run
+        A closed-loop run (every sample recorded).
+    Ts : float
+        Sample time [s].
+
+    Returns
+    -------
+    dict
+        ``harness.metrics.METRIC_NAMES`` -> value, SI units (sigma in m, u in V, times in s, p in Pa).
+    """
+    xs = run.diag[:, [control_law.DIAG_NAMES.index(n) for n in ("sigma", "dsigma", "ddsigma")]]
+    return _metrics.from_samples(run.x, run.u, run.ref[:, 0], run.d("status"), xs, t_F=run.t_F, Ts=Ts)

@@ -40,7 +40,7 @@ def serial(tmp_path_factory) -> tuple[Path, list[dict]]:
 
 
 def test_draws_depend_on_seed_and_index_only() -> None:
-    params = campaign._params()
+    params = campaign.load_params()
     a = campaign.draw(CFG, 3, params)
     assert a == campaign.draw(CFG, 3, params)
     assert a != campaign.draw(CFG, 4, params)
@@ -53,7 +53,7 @@ def test_draws_depend_on_seed_and_index_only() -> None:
 def test_draw_ranges_and_physical_chamber_volume() -> None:
     """V0 / S beyond the end stop for every draw (the former 0.9 V0 put 40 % inside the stroke);
     noise scale, pressure offset and delay over their ranges; y_quant from [sensors]."""
-    params = campaign._params()
+    params = campaign.load_params()
     pl, sp = params.plant, params.sensors
     specs = [campaign.draw(CFG, i, params) for i in range(2000)]
     V0 = np.array([s.spread["V0"] for s in specs])
@@ -77,7 +77,7 @@ def test_draw_ranges_and_physical_chamber_volume() -> None:
 def test_bench_sensor_draws_are_applied_and_recorded(serial) -> None:
     """The row records the sensor draw; the noise is Sensors.bench's stream for the row's seed."""
     _, rows = serial
-    params = campaign._params()
+    params = campaign.load_params()
     n = CFG.sim_config(params.controller.Ts).n_samples
     for r in rows:
         spec = campaign.draw(CFG, r["index"], params)
@@ -96,7 +96,7 @@ def test_bench_sensor_draws_are_applied_and_recorded(serial) -> None:
 def test_ideal_sensors_apply_no_sensor_draw(tmp_path) -> None:
     cfg = campaign.CampaignConfig(seed=2024, duration=DURATION, sensors="ideal")
     rows = campaign.execute(cfg, 2, tmp_path, workers=0, progress=False)
-    params = campaign._params()
+    params = campaign.load_params()
     spec = campaign.draw(cfg, 0, params)
     p, noise = campaign.inputs(spec, 5e5, 100, "ideal", params)
     assert noise is None
@@ -123,7 +123,7 @@ def test_resume_skips_and_extend_adds_deterministically(serial, tmp_path, monkey
         calls.extend(indices)
         return real(lib, cfg_dict, indices, p0, params)
 
-    monkeypatch.setattr(campaign, "run_batch", spy)
+    monkeypatch.setattr(campaign.run, "run_batch", spy)  # execute looks it up there
     table = out / "runs.parquet"
     mtime = table.stat().st_mtime_ns
     again = campaign.execute(CFG, N, out, workers=0, progress=False)
@@ -223,7 +223,7 @@ def test_blown_up_run_is_a_simulator_failure(serial, monkeypatch) -> None:
             spread["psi_scale"] = 1e4
         return dataclasses.replace(spec, spread=spread)
 
-    monkeypatch.setattr(campaign, "draw", broken)
+    monkeypatch.setattr(campaign.run, "draw", broken)  # run_batch looks it up there
     rows = campaign.run_batch(lib, dataclasses.asdict(CFG), [0, 1, 2], p0, params)
     assert not rows[0]["reason"].startswith("simulator failure")
     for r in rows[1:]:

@@ -676,8 +676,8 @@ def test_format_certificate(cert: certificate.Certificate) -> None:
 
 
 def test_cli_verify_json() -> None:
-    out = subprocess.run([sys.executable, "-m", "design", "verify", "--json"], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-m", "harness.design_cli", "verify", "--json"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1  # one JSON object
@@ -701,7 +701,7 @@ def test_cli_verify_json() -> None:
 
 
 def test_cli_verify_text() -> None:
-    out = subprocess.run([sys.executable, "-m", "design", "verify"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run([sys.executable, "-m", "harness.design_cli", "verify"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "relative degree r = 3" in out.stdout

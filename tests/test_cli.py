@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = [
     ("codegen", ["--bogus"]),
     ("codegen", ["--params", "/nonexistent/actuator.toml"]),
-    ("codegen.report", ["--params", "/nonexistent/actuator.toml"]),
+    ("harness.codegen_report", ["--params", "/nonexistent/actuator.toml"]),
     ("codegen.target", ["--bogus"]),
     ("codegen.single", ["--bogus"]),
     ("codegen.fmu", ["--bogus"]),
@@ -28,7 +28,7 @@ CASES = [
     ("harness.campaign", ["--duration", "-2"]),
     ("harness.bench_sim", ["--bogus"]),
     ("harness.bench_controller", ["--bogus"]),
-    ("design", ["delta0", "--tf", "0", "--x0", "0", "0", "0"]),
+    ("harness.design_cli", ["delta0", "--tf", "0", "--x0", "0", "0", "0"]),
 ]
 
 
@@ -45,7 +45,7 @@ def test_bad_arguments_one_line(module: str, args: list[str], tmp_path: Path) ->
 def test_corrupt_parameter_file(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[plant\nM = 3.4\n")
-    proc = subprocess.run([sys.executable, "-m", "codegen.report", "--params", str(bad), "--no-sil"], cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "harness.codegen_report", "--params", str(bad), "--no-sil"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "not valid TOML" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -69,7 +69,7 @@ def test_gain_condition_warns_or_raises() -> None:
 
 
 def _design(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "design", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "harness.design_cli", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=120)
 
 

@@ -29,7 +29,8 @@ class ConstantVoltage:
 
 @pytest.mark.parametrize("t_F", [1.0, 2.0, 3.0])
 def test_sigma_at_tF_unperturbed(t_F: float) -> None:
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=t_F, duration=t_F + 0.01, reference=SINE, force=NO_FORCE)
+    r = simulate(P, SymbolicController("proposed", params=P), t_F=t_F, duration=t_F + 0.01, reference=SINE,
+                 force=NO_FORCE)
     assert metrics(r, TS)["sigma_tF"] < SIGMA_TF_BOUND
 
 
@@ -37,7 +38,7 @@ def test_sigma_at_tF_unperturbed(t_F: float) -> None:
 @pytest.mark.parametrize("reference", [SINE, CONSTANT], ids=["sine", "constant"])
 def test_tracking_with_paper_force(reference: object) -> None:
     # 8 s covers the peak of |Lambda'| (t = 2 pi) of F_ext = 500 sin(0.5 t) after t_F = 2 s.
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=8.0, reference=reference,  # type: ignore[arg-type]
+    r = simulate(P, SymbolicController("proposed", params=P), t_F=2.0, duration=8.0, reference=reference,  # type: ignore[arg-type]
                  force=PAPER_FORCE)
     m = metrics(r, TS)
     assert m["max_sigma_after_tF_0.1"] < SIGMA_AFTER_BOUND
@@ -47,8 +48,8 @@ def test_tracking_with_paper_force(reference: object) -> None:
 def test_reference_controller_runs_and_chatters_more() -> None:
     # The paper's claim (section IV): [18] chatters far more than the proposed law.
     kw = dict(t_F=2.0, duration=1.0, reference=SINE, force=NO_FORCE)
-    prop = metrics(simulate(P, SymbolicController(P, "proposed"), **kw), TS)  # type: ignore[arg-type]
-    ism = metrics(simulate(P, SymbolicController(P, "ism"), **kw), TS)  # type: ignore[arg-type]
+    prop = metrics(simulate(P, SymbolicController("proposed", params=P), **kw), TS)  # type: ignore[arg-type]
+    ism = metrics(simulate(P, SymbolicController("ism", params=P), **kw), TS)  # type: ignore[arg-type]
     assert np.isfinite(ism["total_variation_u"])
     assert ism["total_variation_u"] > 100 * prop["total_variation_u"]
     assert ism["energy_u2"] > prop["energy_u2"]
@@ -72,7 +73,7 @@ def test_pressures_stay_physical(valve: str, u: float) -> None:
 
 def test_mismatched_plant_tracks() -> None:
     # ISO 6358 truth vs 5th-order polynomial model: up to 12 % flow mismatch (valve-model.md).
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=3.0, reference=SINE, force=PAPER_FORCE,
+    r = simulate(P, SymbolicController("proposed", params=P), t_F=2.0, duration=3.0, reference=SINE, force=PAPER_FORCE,
                  valve="iso")
     assert metrics(r, TS)["max_sigma_after_tF_0.1"] < SIGMA_AFTER_BOUND
 
@@ -85,7 +86,7 @@ def test_bench_sensors_track() -> None:
     s = Sensors.bench(P, seed=0)
     assert s.kind == "bench" and s.y_noise > 0 and s.p_noise > 0
     t_F = 1.0
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=t_F, duration=1.5, reference=SINE, force=PAPER_FORCE,
+    r = simulate(P, SymbolicController("proposed", params=P), t_F=t_F, duration=1.5, reference=SINE, force=PAPER_FORCE,
                  sensors=s)
     assert np.all(np.isnan(r.meas[:, 2])) and np.all(np.isnan(r.meas[:, 4]))  # really no v, a sensor
     assert np.all(np.isfinite(r.u)) and np.abs(r.u).max() <= P.domain.u_max
@@ -98,13 +99,18 @@ def test_bench_sensors_track() -> None:
 
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="duration"):
-        simulate(P, SymbolicController(P), t_F=1.0, duration=-1.0)
+        simulate(P, SymbolicController(params=P), t_F=1.0, duration=-1.0)
     with pytest.raises(ValueError, match="t_F"):
-        simulate(P, SymbolicController(P), t_F=0.0, duration=1.0)
+        simulate(P, SymbolicController(params=P), t_F=0.0, duration=1.0)
     with pytest.raises(ValueError, match="y_noise"):
         Sensors(kind="bench", y_noise=-1.0)
     with pytest.raises(ValueError, match="kind"):
         Sensors(kind="levant")
+    # One SymbolicController(kind, *, params): the former (params, kind) order fails loudly.
+    with pytest.raises(TypeError, match="kind first"):
+        SymbolicController(P)  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
+        SymbolicController(P, "proposed")  # type: ignore[misc]
     # The bench has no v or a sensor: a configuration that reads them (estimator "measured") cannot run on it.
     accel = params.load(profile="accelerometer")
     assert accel.estimator.kind == "measured"

@@ -56,22 +56,36 @@ def test_generation_is_byte_reproducible(fresh: Generated) -> None:
 
 def test_stale_tree_is_reported_with_a_diff(fresh: Generated, tmp_path: Path) -> None:
     files = dict(fresh.files)
-    files["pt3sm.h"] = files["pt3sm.h"].replace(b"double y;", b"double yy;")
+    files["pt3sm.h"] = files["pt3sm.h"].replace(b"pt3sm_real y;", b"pt3sm_real yy;")
+    assert files["pt3sm.h"] != fresh.files["pt3sm.h"]
     write_tree(files, tmp_path)
     diff = stale_diff(fresh, tmp_path)
-    assert "--- generated/pt3sm.h (committed)" in diff and "+    double y;" in diff
+    assert "--- generated/pt3sm.h (committed)" in diff and "+    pt3sm_real y;" in diff
 
 
-def test_parameters_are_baked_in(fresh: Generated) -> None:
+def _body(data: bytes) -> bytes:
+    return data.split(b"*/", 1)[1]  # without the banner, which names the parameter digest
+
+
+def test_tunables_change_only_the_defaults(fresh: Generated) -> None:
+    # K_ism is tunable (design.tunable): the kernels stay, the default struct changes.
     p = params.load()
     q = dataclasses.replace(p, controller=dataclasses.replace(p.controller, K_ism=1.25 * p.controller.K_ism))
     other = render(q)
-    changed = {n for n in fresh.files if other.files[n] != fresh.files[n]}
-    # K_ism is used by the reference controller only; every file names the parameter digest.
-    assert fresh.files["ism3_kernel.inc"].split(b"*/", 1)[1] != other.files["ism3_kernel.inc"].split(b"*/", 1)[1]
-    assert fresh.files["pt3sm_kernel.inc"].split(b"*/", 1)[1] == other.files["pt3sm_kernel.inc"].split(b"*/", 1)[1]
-    assert "SUMMARY.txt" in changed
+    for t in TARGETS:
+        assert _body(fresh.files[f"{t.prefix}_kernel.inc"]) == _body(other.files[f"{t.prefix}_kernel.inc"])
+    assert _body(fresh.files["ism3.c"]) != _body(other.files["ism3.c"])
+    assert f"{q.controller.K_ism!r}, /* K_ism */" in other.files["ism3.c"].decode()
     assert f"controller.K_ism = {q.controller.K_ism!r}" in " ".join(other.files["SUMMARY.txt"].decode().split())
+
+
+def test_structural_parameters_are_baked_in(fresh: Generated) -> None:
+    # The plant model is not tunable: the certificate holds for the model it was run on.
+    p = params.load()
+    q = dataclasses.replace(p, plant=dataclasses.replace(p.plant, M=1.25 * p.plant.M))
+    other = render(q)
+    for t in TARGETS:
+        assert _body(fresh.files[f"{t.prefix}_kernel.inc"]) != _body(other.files[f"{t.prefix}_kernel.inc"])
 
 
 def test_every_file_has_the_do_not_modify_banner(fresh: Generated) -> None:
@@ -90,11 +104,17 @@ def test_api_layout_is_the_documented_one(fresh: Generated) -> None:
                                       "u_tilde", "u_raw", "status")
     for t in TARGETS:
         h = fresh.files[f"{t.prefix}.h"].decode()
-        assert f"uint32_t {t.prefix}_init({t.prefix}_state *state, double t_F, const {t.prefix}_meas *meas, " in h
-        assert f"uint32_t {t.prefix}_step({t.prefix}_state *state, const {t.prefix}_meas *meas, " in h
+        P = t.prefix
+        assert f"uint32_t {P}_init({P}_state *state, const {P}_params *par, {P}_real t_F, const {P}_meas *meas," in h
+        assert f"uint32_t {P}_step({P}_state *state, const {P}_meas *meas, const {P}_ref *ref, {P}_output *out);" in h
+        assert f"uint32_t {P}_set_params({P}_state *state, const {P}_params *par);" in h
+        assert f"const {P}_identity *{P}_identify(void);" in h
+        assert f"typedef double {P}_real;" in h
         for name in dir(control_law):
             if name.startswith("STATUS_"):
-                assert f"#define {t.prefix.upper()}_{name} " in h
+                assert f"#define {P.upper()}_{name} " in h
+        for name in ("NULL_ARG", "PARAM_INVALID", "NOT_READY", "FAULT_MASK", "INFO_MASK"):
+            assert f"#define {P.upper()}_STATUS_{name} " in h
         assert "Pa" in h and "m/s^2" in h and "m/s^3" in h
 
 
@@ -116,6 +136,7 @@ def test_example_runs_and_matches_the_symbolic_controller(lib: build.Library, tm
     exe = build.compile_program(lib.cc, EXAMPLE, tmp_path / "loop_1ms", lib)
     steps = 300
     out = subprocess.run([str(exe), str(steps), "1"], check=True, capture_output=True, text=True, timeout=30).stdout
+    assert f"parameters {render(params.load()).params_digest}, 64-bit reals" in out.splitlines()[0]
     rows = np.array([[float(v) for v in ln.split()] for ln in out.splitlines() if not ln.startswith("#")])
     assert rows.shape == (steps, 15)  # k, t, meas[5], ref[4], then u and status of each controller
     u_max = params.load().domain.u_max
@@ -146,5 +167,5 @@ def test_cli_writes_the_tree(fresh: Generated, tmp_path: Path, capsys: pytest.Ca
     assert main(["--out", str(tmp_path / "gen")]) == 0
     assert {p.name: p.read_bytes() for p in (tmp_path / "gen").iterdir()} == fresh.files
     text = capsys.readouterr().out
-    for what in ("ops", "sz_w", "sizeof(pt3sm_state)", "controller.k1", "parameters baked in"):
+    for what in ("ops", "normal path", "pt3sm_x 128 B", "controller.k1", "parameters baked in"):
         assert what in text

@@ -20,20 +20,23 @@ from design import control_law
 from design.params import load
 from harness import fastsim as fs
 from harness import simulate as sim
+from harness.fastsim import accuracy
 
-# Position agreement with the reference for the continuous 'proposed' controller [m]. The requirement
-# is 1 um; measured with substeps = 2 (RK4, h = 0.5 ms): 1.9e-8 m (poly and iso valve, sine and
-# constant, 4-5 s), flat from substeps 2 to 8, i.e. at the reference's own RTOL = 1e-10 floor.
-POSITION_BOUND = 1e-6
+# Position agreement with the reference (CVODES, RTOL 1e-10) for the continuous 'proposed' controller
+# [m]: the requirement is 1 um, and the default sub-steps are the cheapest count that keeps a factor
+# accuracy.MARGIN = 2 below it on every paper experiment (harness.fastsim.accuracy, `python -m
+# harness.bench_sim`). Measured (4 s, poly and iso valve, sine and constant): 1 sub-step 6.6e-10 m,
+# 2 sub-steps 5.4e-10 m, 4 sub-steps 5.4e-10 m (the reference's own floor).
+POSITION_BOUND = accuracy.POSITION_SPEC
 # 'ism' switches u by 2 K_ism / Phi ~ 4 V on sign(s_ism): a 1e-9 m/s^2 difference in s_ism flips a
 # decision, after which the two runs are different trajectories of a discontinuous system (measured:
 # up to 4 cm apart after 5 s, whatever the sub-step). So the bound holds only up to the first sample
-# where the runs' u differ by more than SWITCH_TOL, or the first end-stop contact (stiff: the
-# fixed step does not resolve it), whichever is first; that window must be at least ISM_MIN_WINDOW.
-SWITCH_TOL = 1e-3  # V: far above the ~1e-6 V integration difference, far below a switching jump
+# where the runs' u differ by more than accuracy.SWITCH_TOL, or the first end-stop contact (stiff: the
+# fixed step does not resolve it), whichever is first (accuracy.agreement_window); that window must be
+# at least ISM_MIN_WINDOW.
 ISM_MIN_WINDOW = 0.3  # s
-DURATION = 4.0  # s
-ISM_DURATION = 1.5  # s: the agreement window ends near 1 s
+DURATION = accuracy.DURATION  # s
+ISM_DURATION = accuracy.ISM_DURATION  # s: the agreement window ends near 1 s
 # Bench sensors (noise, 1 um quantisation, offsets, delay), the same noise stream in both simulators:
 # equal until a quantisation decision flips (the two y differ by ~1e-10 m, so a flip needs a sample
 # within that of a rounding boundary). Measured (seed 7, default estimator 'eso'): with the first bench
@@ -55,22 +58,8 @@ def params():
     return load()
 
 
-def _pair(params, kind: str, valve: str, ref: sim.Reference, duration: float, sensors: sim.Sensors | None = None):
-    """The reference run and the fast run of one experiment, with the same sensors (and noise stream)."""
-    Ts = params.controller.Ts
-    n = int(round(duration / Ts))
-    sensors = sensors or sim.Sensors()
-    run = sim.simulate(params, sim.SymbolicController(params, kind), t_F=2.0, duration=duration, reference=ref,
-                       valve=valve, sensors=sensors)
-    kw, noise = fs.sensor_inputs(sensors, n)
-    cfg = fs.Config(kind=kind, valve=valve, sensors=sensors.kind, n_samples=n, decimation=1)
-    p = fs.default_inputs(params, t_F=2.0, ref_amp=ref.amp, ref_omega=ref.omega, ref_offset=ref.offset,
-                          p0=sim.leak_equilibrium(params, valve), **kw)
-    return run, fs.FastSim.load(params, cfg).run(p, noise)
-
-
-CASES = [("proposed", "poly", "sine"), ("proposed", "poly", "constant"),
-         ("proposed", "iso", "sine"), ("proposed", "iso", "constant")]
+_pair = accuracy.reference_pair  # the reference run and the fast run, with the same sensors (and noise stream)
+CASES = [(e.kind, e.valve, e.reference) for e in accuracy.PAPER_EXPERIMENTS if e.kind == "proposed"]
 
 
 @pytest.mark.parametrize(("kind", "valve", "refname"), CASES)
@@ -81,6 +70,8 @@ def test_proposed_matches_reference(params, kind: str, valve: str, refname: str)
     np.testing.assert_allclose(fast.t, run.t, atol=1e-12)
     dy = np.max(np.abs(fast.y - run.x[:, 3]))
     assert dy < POSITION_BOUND, f"{kind}/{valve}/{refname}: max |y_fast - y_ref| = {dy:.3g} m"
+    # the margin the default sub-steps were chosen with (re-measure with `python -m harness.bench_sim`)
+    assert dy <= POSITION_BOUND / accuracy.MARGIN, f"{kind}/{valve}/{refname}: {dy:.3g} m at {fs.DEFAULT_SUBSTEPS}"
     # The in-loop metric accumulators equal harness.simulate.metrics on the fast run's own samples,
     # and are close to the reference's.
     m_ref, m_fast = sim.metrics(run, params.controller.Ts), fast.metrics()
@@ -93,11 +84,7 @@ def test_proposed_matches_reference(params, kind: str, valve: str, refname: str)
 def test_ism_matches_reference_until_switching_diverges(params, refname: str) -> None:
     ref = sim.SINE if refname == "sine" else sim.CONSTANT
     run, fast = _pair(params, "ism", "poly", ref, ISM_DURATION)
-    y_stop = params.plant.y_stop
-    switched = np.abs(fast.r("u") - run.u) > SWITCH_TOL
-    contact = (np.abs(run.x[:, 3]) > y_stop) | (np.abs(fast.y) > y_stop)
-    bad = switched | contact
-    k_end = int(np.argmax(bad)) if bad.any() else len(run.t)
+    k_end = accuracy.agreement_window(params, run, fast)
     assert k_end * params.controller.Ts >= ISM_MIN_WINDOW, f"ism diverged at t = {k_end * 1e-3:.3f} s"
     dy = np.max(np.abs(fast.y[:k_end] - run.x[:k_end, 3]))
     assert dy < POSITION_BOUND, f"ism/{refname}: max |dy| = {dy:.3g} m on [0, {k_end * 1e-3:.3f}) s"
@@ -300,8 +287,8 @@ def test_end_stop_contact_integrates_or_is_flagged(params) -> None:
     light = dataclasses.replace(params, plant=dataclasses.replace(params.plant, M=0.8 * params.plant.M))
     duration = 0.6  # contact from ~0.15 s on
     ref = sim.Reference(0.0, 1.0, 0.0)
-    run = sim.simulate(light, sim.SymbolicController(light, "proposed"), t_F=2.0, duration=duration, reference=ref,
-                       force=sim.Force(6000.0, 1.0), valve="iso")
+    run = sim.simulate(light, sim.SymbolicController("proposed", params=light), t_F=2.0, duration=duration,
+                       reference=ref, force=sim.Force(6000.0, 1.0), valve="iso")
     contact = np.abs(run.x[:, 3]) > params.plant.y_stop
     assert contact.sum() > 100  # the scenario does rest on the stop
     n = int(round(duration / params.controller.Ts))

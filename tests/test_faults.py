@@ -43,7 +43,7 @@ PROFILES = [pytest.param(None, id="default"), "accelerometer"]
 
 def run(fault: Callable[[int, np.ndarray], np.ndarray], reference: Reference = SINE,
         duration: float = FAULT_END + RECOVERY_TIME + HOLD, p: params.Params = P) -> tuple:
-    r = simulate(p, SymbolicController(p, "proposed"), t_F=2.0, duration=duration, reference=reference,
+    r = simulate(p, SymbolicController("proposed", params=p), t_F=2.0, duration=duration, reference=reference,
                  force=PAPER_FORCE, fault=fault)
     sigma = r.x[:, 3] - r.ref[:, 0]
     after = r.t >= FAULT_END + RECOVERY_TIME
@@ -139,7 +139,7 @@ def test_long_saturation_large_step() -> None:
     # A 60 mm step to be reached in t_F = 0.1 s asks for far more than 10 V. Before the
     # recovery law, the linear nominal feedback limit-cycled between the end stops here.
     big = Reference(amp=0.0, omega=1.0, offset=0.06)
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=0.1, duration=RECOVERY_TIME + HOLD + 0.5,
+    r = simulate(P, SymbolicController("proposed", params=P), t_F=0.1, duration=RECOVERY_TIME + HOLD + 0.5,
                  reference=big, force=PAPER_FORCE)
     _recovered_after_saturation(r, min_abnormal=0.01)
 
@@ -152,7 +152,7 @@ def test_long_saturation_force_beyond_capacity(profile: str | None) -> None:
     # where the observer is frozen. Tracking must come back once the force is within capacity.
     p = params.load(profile=profile)
     force = Force(500.0, 0.5, pulse=2300.0, pulse_start=2.5, pulse_end=4.0, pulse_ramp=0.05)
-    r = simulate(p, SymbolicController(p, "proposed"), t_F=2.0, duration=4.5 + RECOVERY_TIME + HOLD,
+    r = simulate(p, SymbolicController("proposed", params=p), t_F=2.0, duration=4.5 + RECOVERY_TIME + HOLD,
                  reference=SINE, force=force)
     st = status_bits(r)
     assert np.any(st & cl.STATUS_CONTACT)  # it reached an end stop
@@ -181,7 +181,7 @@ def test_reference_at_the_stroke_limit_is_not_contact() -> None:
     # A legal sine reaching 71.9 mm (guard.y_ref_abs = 72 mm): tracking errors near the edge
     # must not read as end-stop contact (an earlier threshold at 72 mm pinned the carriage
     # on the stop with 146 mm error at 71.5 mm amplitude).
-    r = simulate(P, SymbolicController(P, "proposed"), t_F=2.0, duration=6.0,
+    r = simulate(P, SymbolicController("proposed", params=P), t_F=2.0, duration=6.0,
                  reference=Reference(amp=0.0719, omega=1.0, offset=0.0), force=PAPER_FORCE)
     st = status_bits(r)
     assert not np.any(st & (cl.STATUS_CONTACT | cl.STATUS_RECOVERY))

@@ -12,6 +12,7 @@ y and the pressures), so it reads p_N, p_P, y only, and bad v or a must not rais
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -39,6 +40,10 @@ EXAMPLES = 110  # x BATCH >= 100,000 inputs per build
 SANITIZE = ("-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
 FAULT_BITS = (cl.STATUS_MEAS_NONFINITE | cl.STATUS_PRESSURE_BAND | cl.STATUS_STROKE | cl.STATUS_MEAS_RANGE
               | cl.STATUS_REF_INVALID | cl.STATUS_FALLBACK)
+# The wrapper's bit for a NULL argument, from the header (the generated code's own statement).
+NULL_ARG = int(re.search(r"#define PT3SM_STATUS_NULL_ARG\s+UINT32_C\((0x[0-9a-f]+)\)",
+                         (ROOT / "generated" / "pt3sm.h").read_text()).group(1), 16)
+NAN_MEAS, NAN_REF = np.full(len(cl.MEAS_NAMES), np.nan), np.full(len(cl.REF_NAMES), np.nan)
 SPECIAL = [np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
            -1.7976931348623157e308, 1e300, -1e300]
 
@@ -112,6 +117,7 @@ def batches(draw: st.DrawFn) -> np.ndarray:
                             min_size=n_bad, max_size=n_bad))
     t_F = draw(st.one_of(st.floats(0.05, 10.0), st.sampled_from([np.nan, np.inf, -1.0, 0.0, 100.0])))
     clamp_at = draw(st.one_of(st.none(), st.integers(1, BATCH - 1)))
+    null_at = draw(st.lists(st.tuples(st.integers(1, BATCH - 1), st.sampled_from([3, 4])), max_size=5))
     rng = np.random.default_rng(seed)
     rec = np.zeros((BATCH, 11))
     for k in range(BATCH):
@@ -122,6 +128,8 @@ def batches(draw: st.DrawFn) -> np.ndarray:
     rec[wild, 2:] = rng.standard_normal((20, 9)) * 10.0 ** rng.integers(-3, 7, size=(20, 9))
     for k, field, value in corrupt:
         rec[k, 2 + field] = value
+    for k, op in null_at:  # a NULL meas or ref pointer: a missing sample
+        rec[k, 0] = 10 * ism + op
     if clamp_at is not None:  # push the sample counter to its bound: it must saturate, not overflow
         rec[clamp_at, 0] = 10 * ism + 2
         rec[clamp_at, 1] = cl.K_CLAMP - 3.0
@@ -139,9 +147,11 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
     assert np.all(np.isfinite(x)), "controller state took a non-finite value"
     for k in range(1, BATCH):
         op = int(rec[k, 0]) % 10
-        if op != 1:
+        if op not in (1, 3, 4):
             continue
-        meas, ref = rec[k, 2:7], rec[k, 7:11]
+        # A NULL meas or ref is the missing sample the header defines: NaN in every field.
+        meas, ref = (NAN_MEAS if op == 3 else rec[k, 2:7]), (NAN_REF if op == 4 else rec[k, 7:11])
+        assert bool(int(status[k]) & NULL_ARG) == (op != 1), (k, op, int(status[k]))
         want = expected_faults(meas, ref)
         ism = int(rec[k, 0]) // 10 == 1
         assert int(status[k]) & FAULT_BITS == want, (k, meas, ref, int(status[k]))
@@ -160,6 +170,7 @@ def test_fuzz_step(driver: Path, rec: np.ndarray) -> None:
         assert x[k, 0] <= cl.K_CLAMP and x[k, 0] == np.floor(x[k, 0])  # an integer count
     # Recovery: every good sample after a bad one is served by the law again.
     good = [k for k in range(1, BATCH) if int(rec[k, 0]) % 10 == 1 and expected_faults(rec[k, 2:7], rec[k, 7:11]) == 0]
+    assert good, "no good sample in the batch"
     assert all(int(status[k]) & cl.STATUS_FALLBACK == 0 for k in good)
 
 

@@ -73,6 +73,7 @@ def test_phi_above_floor_over_the_whole_guard_box_c(sign: float) -> None:
     meas = guard_box(rng, N_POINTS)
     ref = np.zeros(len(cl.REF_NAMES))
     c = CController("proposed")
+    assert c.init(CP.t_F, meas[:, 0], ref) == 0  # the state must be initialised before it is overwritten
     x0 = states(1, -sign * V1_SIGN)[:, 0]
     phi = np.empty(N_POINTS)
     bits = 0

@@ -183,7 +183,7 @@ def test_bad_x0(c: nominal.Chain, xs0: list[float]) -> None:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "design", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "harness.design_cli", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=60)
 
 
@@ -233,7 +233,7 @@ def test_cli_bad_arguments(args: list[str]) -> None:
     [],
 ])
 def test_cli_bad_arguments_in_process(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    from design.__main__ import main
+    from harness.design_cli import main
 
     try:
         rc = main(args)

@@ -1,4 +1,4 @@
-"""Processor-in-the-loop (codegen.pil): the shipped step on QEMU's Cortex-M4F, in lockstep with the x86-64 build.
+"""Processor-in-the-loop (codegen.pil, harness.pil): the shipped step on QEMU's Cortex-M4F, in lockstep.
 
 Short versions of ``make pil``: 300 samples of lockstep in double and float, a 200-sample
 closed loop through the emulated target, instruction counts on a few samples. Skipped,
@@ -14,6 +14,7 @@ from codegen import pil
 from design import control_law
 from design import params as params_mod
 from design.params import Params
+from harness import pil as hpil
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +38,8 @@ def images(tools: None) -> dict[tuple, pil.Image]:
 
 
 @pytest.fixture(scope="module")
-def trajectory(tools: None, params: Params) -> pil.Trajectory:
-    return pil.record(params, 0.3)
+def trajectory(tools: None, params: Params) -> hpil.Trajectory:
+    return hpil.record(params, 0.3)
 
 
 def test_record_format_is_exact_and_fixed_length() -> None:
@@ -77,8 +78,8 @@ def test_parse_output_round_trip() -> None:
 
 
 @pytest.mark.parametrize("precision", pil.PRECISIONS)
-def test_lockstep_bit_for_bit(images: dict, trajectory: pil.Trajectory, precision: str) -> None:
-    diff, tgt, host = pil.lockstep(images, trajectory, "pt3sm", precision)
+def test_lockstep_bit_for_bit(images: dict, trajectory: hpil.Trajectory, precision: str) -> None:
+    diff, tgt, host = hpil.lockstep(images, trajectory, "pt3sm", precision)
     assert diff.samples == trajectory.n == 300
     assert diff.identical, diff.line()
     assert (tgt.status & control_law.STATUS_FALLBACK == 0).all()  # the normal law ran
@@ -89,16 +90,33 @@ def test_lockstep_bit_for_bit(images: dict, trajectory: pil.Trajectory, precisio
     assert (tgt.ticks > 0).all() and (host.ticks == 0).all()
 
 
-def test_closed_loop_through_the_target_matches_sil(images: dict, params: Params) -> None:
-    loop = pil.closed_loop(params, images[("pt3sm", "double", "target", "off")], 0.2)
-    assert loop.samples == 200
+@pytest.mark.parametrize("precision", pil.PRECISIONS)
+def test_closed_loop_through_the_target_matches_sil(images: dict, params: Params, precision: str) -> None:
+    # Double against harness.sil.CController, float against codegen.single.controller.
+    n = 200 if precision == "double" else 100
+    loop = hpil.closed_loop(params, images[("pt3sm", precision, "target", "off")], n / 1000)
+    assert loop.samples == n
     assert loop.identical and loop.max_dy == 0.0 and loop.max_du == 0.0, loop
 
 
-def test_instruction_counts(images: dict, trajectory: pil.Trajectory) -> None:
-    short = pil.Trajectory("short", trajectory.t_F, trajectory.meas[:30], trajectory.ref[:30],
+def test_images_link_the_precision_s_symbols(images: dict) -> None:
+    """The float image calls pt3sm_f32_*, the double one pt3sm_*: the header's macros, same driver source."""
+    from codegen import build, target
+
+    for prec in pil.PRECISIONS:
+        syms = build.run([target.ARM_NM, images[("pt3sm", prec, "target", "off")].path]).split()
+        have = {n for n in ("pt3sm_step", "pt3sm_init", "pt3sm_f32_step", "pt3sm_f32_init", "pt3sm_params_default",
+                            "pt3sm_f32_params_default") if n in syms}
+        if prec == "double":
+            assert have == {"pt3sm_step", "pt3sm_init", "pt3sm_params_default"}
+        else:
+            assert have == {"pt3sm_f32_step", "pt3sm_f32_init", "pt3sm_f32_params_default"}
+
+
+def test_instruction_counts(images: dict, trajectory: hpil.Trajectory) -> None:
+    short = hpil.Trajectory("short", trajectory.t_F, trajectory.meas[:30], trajectory.ref[:30],
                            trajectory.u_sil[:30], trajectory.y[:30], trajectory.status[:30])
-    c = {prec: pil.count(images[("pt3sm", prec, "target", "off")], short, reps=8) for prec in pil.PRECISIONS}
+    c = {prec: hpil.count(images[("pt3sm", prec, "target", "off")], short, reps=8) for prec in pil.PRECISIONS}
     for prec, counts in c.items():
         assert counts.per_tick == 40.0, prec  # 25 MHz SysTick at 1 instruction per ns (icount shift=0)
         assert (counts.insns > 500).all(), prec

@@ -1,4 +1,4 @@
-"""Code-generation report (codegen.report): every section is there and the HTML renders."""
+"""Code-generation report (harness.codegen_report): every section is there and the HTML renders."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 import harness.sil
-from codegen import generate, report
+from codegen import generate
 from codegen.__main__ import stale_diff
 from design import params
 from design.params import Params
+from harness import codegen_report as report
 from harness import simulate as sim
 from tests.test_sil import RTOL as SIL_RTOL
 

@@ -53,7 +53,11 @@ def cc(request: pytest.FixtureRequest) -> str:
 
 @pytest.fixture(params=KINDS)
 def pair(request: pytest.FixtureRequest, cc: str) -> tuple[CController, SymbolicController]:
-    return CController(request.param, cc=cc), SymbolicController(request.param, params=P)
+    c, s = CController(request.param, cc=cc), SymbolicController(request.param, params=P)
+    # An initialised state, so tests may then overwrite x (the C refuses a state init did not accept).
+    m0, r0 = np.array([DOM.p_min, DOM.p_max, 0.0, 0.0, 0.0]), np.zeros(len(cl.REF_NAMES))
+    assert c.init(CP.t_F, m0, r0) == s.init(CP.t_F, m0, r0) == 0
+    return c, s
 
 
 def close(c: np.ndarray | float, s: np.ndarray | float, what: str) -> None:

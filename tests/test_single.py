@@ -9,6 +9,7 @@ import pytest
 
 from codegen import build, single
 from codegen.generate import TARGETS
+from harness import precision
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +56,7 @@ def test_float_closed_loop_accuracy(fb: single.FloatBuild) -> None:
     t_F + 0.1 s 4.1e-4 m (float) vs 4.0e-4 m (double). The bounds leave ~6-40x margin for
     compiler/libm and control-law changes while still failing if float broke the loop.
     """
-    acc = single.compare(duration=3.0)
+    acc = precision.compare(duration=3.0)
     assert acc.max_du > 0.0  # really a different (float) computation
     assert acc.max_du < 1e-2  # V: ~1 % of max |u|
     assert acc.max_dy < 1e-4  # m

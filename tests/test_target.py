@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
 
 from codegen import target
-from codegen.generate import GENERATED
+from design import control_law
 
 needs_arm = pytest.mark.skipif(not target.available(), reason="arm-none-eabi-gcc not installed "
                                "(apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
@@ -22,6 +21,10 @@ def test_parse_size_and_su() -> None:
     assert su == {"pt3sm_init": (1872, "static"), "pt3sm_step": (448, "static")}
     with pytest.raises(ValueError):
         target.parse_size("garbage")
+    nm = "00000000 00000088 B pt3sm_state_probe\n00000010 0000002a t pt3sm_cs_plan\n         U sqrt\n"
+    assert target.parse_nm_sizes(nm) == {"pt3sm_state_probe": 0x88, "pt3sm_cs_plan": 0x2a}
+    assert target.entry_symbol("pt3sm", "float", "step") == "pt3sm_f32_step"
+    assert target.entry_symbol("ism3", "double", "init") == "ism3_init"
 
 
 def test_call_graph_analysis() -> None:
@@ -45,6 +48,7 @@ def test_call_graph_analysis() -> None:
     assert calls == {"f": {"g", "h"}, "g": {"h"}, "h": set()}
     total, chain = target.worst_chain("f", frames, calls)
     assert total == 56 + 8 + 1024 and [c[0] for c in chain] == ["f", "g", "h"]
+    assert target.reachable("g", calls) == {"g", "h"} and target.reachable("f", calls) == {"f", "g", "h"}
     with pytest.raises(RuntimeError, match="recursion"):
         target.worst_chain("a", {"a": 4, "b": 4}, {"a": {"b"}, "b": {"a"}})
     with pytest.raises(RuntimeError, match="indirect"):
@@ -57,17 +61,24 @@ def test_cross_compile_double_and_float(tmp_path: Path) -> None:
     results = {(r.prefix, r.precision): r for r in target.build_all(out=tmp_path, prefixes=("pt3sm",))}
     assert set(results) == {("pt3sm", "double"), ("pt3sm", "float")}
     for (prefix, precision), r in results.items():
-        assert r.size.text > 10_000, (prefix, precision)  # the kernel is really in there
+        assert r.size.text > 10_000, (prefix, precision)  # the kernels are really in there
         assert r.size.data == 0 and r.size.bss == 0  # no writable globals: state is caller-owned
-        step = r.stacks["step"]
-        assert 0 < step.own <= step.total < 4096
-        assert step.chain[0] == (f"{prefix}_step", step.own)
-        assert sum(b for _, b in step.chain) == step.total
-    # The ARM layout of the state matches the generator's host figure (same sizes, same alignment).
-    summary = (GENERATED / "SUMMARY.txt").read_text()
-    m = re.search(r"sizeof\(pt3sm_state\) (\d+) B", summary)
-    assert m and results[("pt3sm", "double")].state_bytes == int(m.group(1))
-    assert results[("pt3sm", "float")].state_bytes < results[("pt3sm", "double")].state_bytes
+        for entry in target.ENTRIES:
+            st = r.stacks[entry]
+            name = target.entry_symbol(prefix, precision, entry)
+            assert st.entry == name and st.chain[0] == (name, st.own)
+            assert 0 < st.own <= st.total < 8192
+            assert sum(b for _, b in st.chain) == st.total
+            # The entry's own code is in the object, and no larger than the object's text.
+            assert name in st.own_functions and 1000 < st.code <= r.size.text
+        # The init's CasADi kernel is a separate static function: its frame counts in the init's worst case.
+        assert r.stacks["init"].total > r.stacks["init"].own
+    # The state is the controller's 16 reals, a parameter pointer (4 B on ARM) and the ready word:
+    # no CasADi work area any more (issue 13: <= 256 B).
+    nx = len(control_law.STATE_NAMES)
+    assert results[("pt3sm", "double")].state_bytes == nx * 8 + 4 + 4
+    assert results[("pt3sm", "float")].state_bytes == nx * 4 + 4 + 4
+    assert all(r.state_bytes <= 256 for r in results.values())
     # The M4F FPU is single precision: double runs in libgcc soft-float, float in FPU instructions.
     pd, pf = results[("pt3sm", "double")], results[("pt3sm", "float")]
     assert any(c.startswith("__aeabi_d") for c in pd.callees)
@@ -75,3 +86,5 @@ def test_cross_compile_double_and_float(tmp_path: Path) -> None:
     assert pf.size.text < pd.size.text
     text = target.report(list(results.values()))
     assert "| pt3sm | double |" in text and "| pt3sm | float |" in text
+    # Before and after side by side, with the committed figures of the previous API.
+    assert "| pt3sm | double | 127092 -> " in text and "| pt3sm | float | 67692 -> " in text

@@ -1,4 +1,4 @@
-"""ISO 6358 bench valve and its 5th-order polynomial fit (design/valve.py, valve-model.md)."""
+"""ISO 6358 bench valve and its 5th-order fit (design/valve.py, valve-model.md); writing it (harness/valve_fit.py)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from scipy.optimize import brentq
 from design import params as params_mod
 from design import valve
 from design.params import Params
+from harness import valve_fit
 
 
 @pytest.fixture(scope="module")
@@ -261,30 +262,30 @@ def test_write_fit_keeps_text_outside_markers(tmp_path: Path, p: Params) -> None
     before = path.read_text()
     # The new interval must still contain the domain [1, 7] bar (params.load checks it).
     new_fit = replace(p.fit, phi=tuple(2.0 * c for c in p.fit.phi), psi_positive_bar=(0.5, 7.5))
-    valve.write_fit(path, new_fit)
+    valve_fit.write_fit(path, new_fit)
     after = path.read_text()
-    head, tail = before.split(valve.FIT_BEGIN)[0], before.split(valve.FIT_END)[1]
+    head, tail = before.split(valve_fit.FIT_BEGIN)[0], before.split(valve_fit.FIT_END)[1]
     assert after.startswith(head) and after.endswith(tail)
     assert after != before
-    assert after.count(valve.FIT_BEGIN) == 1 and after.count(valve.FIT_END) == 1
+    assert after.count(valve_fit.FIT_BEGIN) == 1 and after.count(valve_fit.FIT_END) == 1
     loaded = params_mod.load(path)
     assert loaded.fit == new_fit  # repr round-trips floats exactly
     assert loaded.plant == p.plant and loaded.controller == p.controller
     assert not path.with_suffix(".toml.tmp").exists()
     # Writing the original fit back restores the file byte for byte.
-    valve.write_fit(path, p.fit)
+    valve_fit.write_fit(path, p.fit)
     assert path.read_text() == before
 
 
 def test_write_fit_without_markers(tmp_path: Path, p: Params) -> None:
     path = tmp_path / "plain.toml"
     text = params_mod.DEFAULT_PATH.read_text()
-    path.write_text(text.replace(valve.FIT_BEGIN, "# something else"))
+    path.write_text(text.replace(valve_fit.FIT_BEGIN, "# something else"))
     with pytest.raises(ValueError, match="BEGIN FIT"):
-        valve.write_fit(path, p.fit)
-    assert path.read_text() == text.replace(valve.FIT_BEGIN, "# something else")
+        valve_fit.write_fit(path, p.fit)
+    assert path.read_text() == text.replace(valve_fit.FIT_BEGIN, "# something else")
 
 
 def test_fit_block_is_valid_toml(p: Params) -> None:
-    data = tomllib.loads(valve.fit_block(p.fit))
+    data = tomllib.loads(valve_fit.fit_block(p.fit))
     np.testing.assert_allclose(data["fit"]["psi_pos"], p.fit.psi_pos, rtol=0, atol=0)

@@ -1,11 +1,15 @@
 /*
- * Processor-in-the-loop driver (codegen/pil.py): the same source runs on the emulated
+ * Processor-in-the-loop driver (codegen/pil/): the same source runs on the emulated
  * Cortex-M4F (QEMU mps2-an386, newlib semihosting) and on the x86-64 host, so both
  * sides feed the shipped <prefix>_init / <prefix>_step exactly the same bits.
  *
  * Compile with
- *   -DPIL_PREFIX=pt3sm -DPIL_UPPER=PT3SM -DPIL_HEADER='"pt3sm.h"' -DPIL_REAL=double
- * (or ism3 / float), together with the controller's translation unit.
+ *   -DPIL_PREFIX=pt3sm -DPIL_HEADER='"pt3sm.h"' -DPIL_REAL=double -DPIL_NX=16
+ * (or ism3 / float; PIL_NX = len(design.control_law.STATE_NAMES), checked against the
+ * header's <prefix>_x), together with the controller's translation unit. The float
+ * header maps pt3sm_init, ... onto the exported pt3sm_f32_init, ... by macros, so
+ * this source is the same for both precisions. Init uses the library's default
+ * parameters, <prefix>_params_default.
  *
  * Protocol. The driver reads fixed-length records from the file "pil.in" and writes
  * one line per record to "pil.out", both relative to the working directory (on the
@@ -16,15 +20,16 @@
  * printf's %a would not keep (and newlib's printf has no %a).
  *
  *   input  "<T> <n:8 hex> <v0> ... <v9>\n"   (fixed length, 10 reals)
- *     T = I: v = t_F, meas[5], ref[4]          -> "I <ticks> <status> <x[NX]>"
+ *     T = I: v = t_F, meas[5], ref[4]          -> "I <ticks> <status> <x[NX]>" (x: the reals of <prefix>_x)
  *     T = S: v = meas[5], ref[4], (unused); n = repetitions
  *                                              -> "S <ticks> <base> <status> <u> <diag[11]> <x[NX]>"
  *     T = C: n = loop count (calibration)      -> "C <ticks>"
  *     T = Q: end                               -> "Q"
  *
  * Timing (target only; 0 on the host): SysTick on the processor clock, read around the
- * calls. A step record with n > 1 runs the step n times from the same state (the state
- * vector x is restored before each call; the CasADi work area w is scratch) and, for
+ * calls. A step record with n > 1 runs the step n times from the same state (the
+ * controller state x is restored before each call; the parameter pointer and the ready
+ * word do not change) and, for
  * the baseline, n calls of an empty function with the same signature through the same
  * kind of call; (ticks - base) / n is then the step's cost at a resolution n times
  * finer than one tick. The last repetition leaves the state advanced by one sample.
@@ -41,18 +46,20 @@
 #define PIL_CAT2(a, b) a##b
 #define PIL_CAT(a, b) PIL_CAT2(a, b)
 #define P(name) PIL_CAT(PIL_PREFIX, name)  /* P(_step) -> pt3sm_step */
-#define PU(name) PIL_CAT(PIL_UPPER, name)  /* PU(_NX) -> PT3SM_NX */
 
 typedef PIL_REAL real;
+typedef P(_x) pil_x;
 typedef P(_state) pil_state;
 typedef P(_meas) pil_meas;
 typedef P(_ref) pil_ref;
 typedef P(_output) pil_output;
 
 /* PIL_REAL must be the header's real type (C99 has no _Static_assert: a negative array size fails). */
-typedef char pil_real_matches_header[(sizeof(real) == sizeof(((pil_meas *)0)->p_N)) ? 1 : -1];
+typedef char pil_real_matches_header[(sizeof(real) == sizeof(P(_real))) ? 1 : -1];
 
-#define NX PU(_NX)
+/* The state's reals: named fields, contiguous, in design.control_law.STATE_NAMES order. */
+#define NX ((int)(sizeof(pil_x) / sizeof(real)))
+typedef char pil_x_is_reals[(sizeof(pil_x) == PIL_NX * sizeof(real)) ? 1 : -1]; /* PIL_NX: the host's count */
 #define NDIAG 11
 #define NIN 10
 #define W ((int)(2 * sizeof(real)))               /* hex digits per real */
@@ -186,9 +193,11 @@ static char *put_real(char *p, real x)
 
 static char *put_state(char *p)
 {
+    real x[sizeof(pil_x) / sizeof(real)];
     int i;
+    memcpy(x, &state.x, sizeof x); /* the struct's reals in order, without pointer games */
     for (i = 0; i < NX; ++i) {
-        p = put_real(p, state.x[i]);
+        p = put_real(p, x[i]);
     }
     return p;
 }
@@ -272,26 +281,26 @@ int main(void)
             uint32_t t0, t1, status;
             unpack(v + 1, &m, &r);
             t0 = timer_now();
-            status = P(_init)(&state, v[0], &m, &r);
+            status = P(_init)(&state, &P(_params_default), v[0], &m, &r);
             t1 = timer_now();
             p = put_hex(p, ticks(t0, t1), 8);
             p = put_hex(p, status, 8);
             p = put_state(p);
         } else if (in[0] == 'S') {
-            real saved[NX];
+            pil_x saved;
             pil_output o;
             uint32_t t0, t1, t2, k, status = 0u;
             unpack(v, &m, &r);
             n = n == 0u ? 1u : n;
-            memcpy(saved, state.x, sizeof saved);
+            saved = state.x;
             t0 = timer_now();
             for (k = 0; k < n; ++k) {
-                memcpy(state.x, saved, sizeof saved);
+                state.x = saved;
                 (void)pil_empty(&state, &m, &r, &o);
             }
             t1 = timer_now();
             for (k = 0; k < n; ++k) {
-                memcpy(state.x, saved, sizeof saved);
+                state.x = saved;
                 status = pil_step(&state, &m, &r, &o);
             }
             t2 = timer_now();

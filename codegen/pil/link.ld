@@ -1,4 +1,4 @@
-/* Linker script of the processor-in-the-loop image on QEMU mps2-an386 (codegen/pil.py).
+/* Linker script of the processor-in-the-loop image on QEMU mps2-an386 (the codegen.pil package).
  * Code and read-only data in SSRAM1 at 0x0 (where the core fetches its vector table),
  * data, bss, heap and stack in SSRAM2/3 at 0x20000000 (4 MB each on the AN386 model). */
 MEMORY

@@ -1,5 +1,5 @@
 /*
- * Minimal Cortex-M4F start-up for the processor-in-the-loop image (codegen/pil.py).
+ * Minimal Cortex-M4F start-up for the processor-in-the-loop image (the codegen.pil package).
  *
  * QEMU's mps2-an386 loads the ELF and starts from the vector table at 0x0: word 0 is
  * the initial stack pointer, word 1 the reset handler. The reset handler does what a

@@ -7,8 +7,8 @@ import tomllib
 from collections.abc import Callable
 from pathlib import Path
 
+from codegen.cli import Parser
 from design import params as params_mod
-from design.cli import Parser
 
 from .figure import plot
 from .report import FIGURE, markdown, report_text

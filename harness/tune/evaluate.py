@@ -116,7 +116,7 @@ def _truth() -> Params:
 def _controller(cand: Candidate) -> Any:
     from harness.simulate import SymbolicController
 
-    return SymbolicController(_params(cand))
+    return SymbolicController(params=_params(cand))
 
 
 class _LeftStrokeError(Exception):

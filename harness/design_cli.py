@@ -1,4 +1,8 @@
-"""Command line of the design core: ``python -m design {verify,delta0,fit}``."""
+"""Command line of the design core: ``python -m harness.design_cli {verify,delta0,fit}``.
+
+It lives in harness/ (the top layer) because it prints, writes the parameter file and plots; design/
+holds the symbolic design only.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from codegen.cli import Parser
 from design import params as params_mod
-from design.cli import Parser
+
+PROG = "python -m harness.design_cli"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m design", description=__doc__)
+    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
     p.add_argument("--profile", default=None, metavar="NAME",
                    help="apply [profile.NAME] of the parameter file (e.g. paper, accelerometer); default: none")
@@ -32,11 +38,24 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success; 1 when ``verify`` finds the certificate failing; 2 on bad input
+        (one line on stderr).
+    """
     args = _parser().parse_args(argv)
     try:
         return _run(args)
     except ValueError as exc:
-        sys.stderr.write(f"python -m design {args.cmd}: error: {exc}\n")
+        sys.stderr.write(f"{PROG} {args.cmd}: error: {exc}\n")
         return 2
 
 
@@ -55,12 +74,13 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.cmd == "fit":
         from design import valve
+        from harness import valve_fit
 
         p = params_mod.load(args.params, require_fit=False, profile=args.profile)
         result = valve.fit(p)
-        valve.write_fit(args.params, result.fit)
-        valve.plot_fit(result, args.plot)
-        print(valve.fit_block(result.fit))
+        valve_fit.write_fit(args.params, result.fit)
+        valve_fit.plot_fit(result, args.plot)
+        print(valve_fit.fit_block(result.fit))
         print(f"wrote the fit into {args.params} and the plot to {args.plot}")
         return 0
     from design import certificate

@@ -1,0 +1,36 @@
+"""The MISRA check's command line (``python -m codegen.misra``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from codegen.cli import Parser
+from codegen.generate import GENERATED, TARGETS
+from codegen.misra.parse import counts
+from codegen.misra.report import REPORT, report
+from codegen.misra.run import available, check_generated, check_wrapper
+
+DESCRIPTION = "MISRA C:2012 check with cppcheck's MISRA addon: ``python -m codegen.misra`` -> docs/misra_report.md."
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(prog="python -m codegen.misra", description=DESCRIPTION)
+    ap.add_argument("--wrapper-only", action="store_true", help="skip the slow check of the generated kernel")
+    ap.add_argument("--src", type=Path, default=GENERATED, help="directory of the generated sources")
+    ap.add_argument("--out", type=Path, default=REPORT, help="report path (default docs/misra_report.md)")
+    a = ap.parse_args(argv)
+    if not available():
+        print("error: cppcheck with the MISRA addon not found (apt-get install cppcheck)", file=sys.stderr)
+        return 1
+    prefixes = [t.prefix for t in TARGETS]
+    wrapper = {p: check_wrapper(p, a.src) for p in prefixes}
+    generated = None if a.wrapper_only else {p: check_generated(p, a.src) for p in prefixes}
+    for p in prefixes:
+        print(f"{p} wrapper:   {dict(sorted(counts(wrapper[p]).items()))}")
+        if generated is not None:
+            print(f"{p} generated: {dict(sorted(counts(generated[p]).items()))}")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(report(wrapper, generated, a.src))
+    print(f"wrote {a.out}")
+    return 0

@@ -1,0 +1,46 @@
+"""``python -m codegen.target`` (``make target``): build, print the tables, write docs/target_report.md."""
+
+from __future__ import annotations
+
+import sys
+
+from codegen.cli import Parser
+from codegen.generate import ROOT
+from codegen.target.measure import build_all
+from codegen.target.report import REPORT, comparison, report, table
+from codegen.target.toolchain import ARM_CC, available
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Cross-compile, print the figures and (unless ``--no-report``) write :data:`REPORT`.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``): ``--precision double|float|both``, ``--no-report``.
+
+    Returns
+    -------
+    int
+        Exit code: 0, or 1 without the ARM toolchain.
+    """
+    description = sys.modules[__package__].__doc__.splitlines()[0]
+    ap = Parser(prog="python -m codegen.target", description=description)
+    ap.add_argument("--precision", choices=("double", "float", "both"), default="both")
+    ap.add_argument("--no-report", action="store_true", help="print only; do not write docs/target_report.md")
+    a = ap.parse_args(argv)
+    if not available():
+        print(f"error: {ARM_CC} not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)",
+              file=sys.stderr)
+        return 1
+    precisions = ("double", "float") if a.precision == "both" else (a.precision,)
+    results = build_all(precisions)
+    print("\n".join(table(results)))
+    print("\n".join(comparison(results)))
+    for r in results:
+        print(f"{r.prefix} {r.precision} step calls: {', '.join(r.callees) or 'none'}")
+    if not a.no_report:
+        REPORT.parent.mkdir(parents=True, exist_ok=True)
+        REPORT.write_text(report(results))
+        print(f"wrote {REPORT.relative_to(ROOT)}")
+    return 0

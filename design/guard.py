@@ -1,0 +1,140 @@
+"""The step's input guard and the point where it evaluates its model.
+
+:func:`validate` checks every measurement and reference field against ``[guard]`` before the
+law uses it; :func:`model_point` clamps the plant state to the certified domain. The logic
+helpers fold constant operands, so the normal path's kernel (``design.control_law``, where
+the verdict makes ok, mode and contact constants) loses the branches it never takes.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+
+from design.params import Params
+from design.signals import (
+    MEAS_NAMES,
+    REF_NAMES,
+    STATUS_MEAS_NONFINITE,
+    STATUS_MEAS_RANGE,
+    STATUS_PRESSURE_BAND,
+    STATUS_REF_INVALID,
+    STATUS_STROKE,
+)
+
+
+def bits(*flags: tuple[ca.SX, int]) -> ca.SX:
+    total = ca.SX(0)
+    for cond, bit in flags:
+        total = total + ca.if_else(cond, float(bit), 0.0)
+    return total
+
+
+def finite(v: ca.SX, limit: float = sys.float_info.max) -> ca.SX:
+    # NaN fails every comparison, so this is false for NaN and +/-Inf; CasADi's
+    # generated C keeps it (it folds x == x, not fabs(x) <= limit).
+    return ca.fabs(v) <= limit
+
+
+def _all(conds: list[ca.SX]) -> ca.SX:
+    out = conds[0]
+    for c in conds[1:]:
+        out = ca.logic_and(out, c)
+    return out
+
+
+# Logic that folds a constant operand, so the normal path's kernel (constant ok, mode, contact)
+# loses the branches it never takes; with symbolic operands these are CasADi's own ops.
+def land(a: ca.SX, b: ca.SX) -> ca.SX:
+    for x, y in ((a, b), (b, a)):
+        if x.is_constant():
+            return ca.SX(0) if x.is_zero() else y
+    return ca.logic_and(a, b)
+
+
+def lor(a: ca.SX, b: ca.SX) -> ca.SX:
+    for x, y in ((a, b), (b, a)):
+        if x.is_constant():
+            return y if x.is_zero() else ca.SX(1)
+    return ca.logic_or(a, b)
+
+
+def lnot(a: ca.SX) -> ca.SX:
+    if a.is_constant():
+        return ca.SX(1) if a.is_zero() else ca.SX(0)
+    return ca.logic_not(a)
+
+
+@dataclass(frozen=True)
+class Guard:
+    """Validated inputs: fault flags, and inputs replaced by safe values when bad."""
+
+    meas_ok: ca.SX
+    ref_ok: ca.SX
+    bits: ca.SX
+    meas: ca.SX
+    ref: ca.SX
+
+
+def measured_fields(params: Params) -> tuple[int, ...]:
+    """Indices into MEAS_NAMES the configured step reads: v and a only when they are measured."""
+    return (0, 1, 2, 3, 4) if params.estimator.kind == "measured" else (0, 1, 3)
+
+
+def read(params: Params, meas: ca.SX) -> ca.SX:
+    """The measurement vector with the fields the configuration does not read set to 0."""
+    used = measured_fields(params)
+    return ca.vertcat(*[meas[i] if i in used else ca.SX(0) for i in range(len(MEAS_NAMES))])
+
+
+def validate(params: Params, meas: ca.SX, ref: ca.SX, g: Any = None) -> Guard:
+    """Check every measurement and reference field before the law uses it.
+
+    A bad field never reaches the arithmetic: the law runs on safe stand-ins
+    (rest at the nominal pressure) and the caller's output is replaced by the
+    fallback, so no NaN or Inf can enter the output or the state. Fields the
+    configuration does not read (v and a with an estimator) are not checked: they
+    are replaced by 0 and cannot reach the law. ``g``: the guard limits (default
+    ``params.guard``; symbols when they are run-time parameters).
+    """
+    g = params.guard if g is None else g
+    used = measured_fields(params)
+    nonfinite = ca.logic_not(_all([finite(meas[i]) for i in used]))
+    band = ca.logic_not(_all([ca.logic_and(meas[i] >= g.p_lo, meas[i] <= g.p_hi) for i in (0, 1)]))
+    stroke = ca.logic_not(ca.fabs(meas[3]) <= g.y_abs)
+    rng = (ca.logic_not(ca.logic_and(ca.fabs(meas[2]) <= g.v_abs, ca.fabs(meas[4]) <= g.a_abs)) if 4 in used
+           else ca.SX(0))
+    limits = (g.y_ref_abs, g.dy_ref_abs, g.ddy_ref_abs, g.dddy_ref_abs)
+    ref_bad = ca.logic_not(_all([ca.fabs(ref[i]) <= limits[i] for i in range(len(REF_NAMES))]))
+    meas_ok = ca.logic_not(ca.logic_or(ca.logic_or(nonfinite, band), ca.logic_or(stroke, rng)))
+    ref_ok = ca.logic_not(ref_bad)
+    p_safe = 0.5 * (g.p_lo + g.p_hi)
+    safe_meas = ca.vertcat(p_safe, p_safe, 0.0, 0.0, 0.0)
+    safe_ref = ca.SX.zeros(len(REF_NAMES))
+    ok_num = ca.logic_not(nonfinite)
+    word = bits((nonfinite, STATUS_MEAS_NONFINITE), (ca.logic_and(band, ok_num), STATUS_PRESSURE_BAND),
+                (ca.logic_and(stroke, ok_num), STATUS_STROKE),
+                (ca.logic_and(rng, ok_num), STATUS_MEAS_RANGE), (ref_bad, STATUS_REF_INVALID))
+    ok = ca.logic_and(meas_ok, ref_ok)
+    return Guard(meas_ok=meas_ok, ref_ok=ref_ok, bits=word,
+                 meas=ca.if_else(ok, read(params, meas), safe_meas), ref=ca.if_else(ok, ref, safe_ref))
+
+
+def model_point(params: Params, x: ca.SX) -> ca.SX:
+    """The plant state where the step evaluates its model: x = [p_N, p_P, v, y] with the
+    pressures clamped to [domain.p_min, domain.p_max] [Pa] and y to [-domain.y_max, domain.y_max] [m].
+
+    The certificate (``design.certificate``) bounds Phi from below on that box, so the clamp
+    carries the bound to every input the guard accepts. v is left as estimated: Phi does not
+    depend on it and Psi's v terms are physics, not a fit.
+    """
+    dom = params.domain
+
+    def clip(v: ca.SX, lo: float, hi: float) -> ca.SX:
+        return ca.fmin(ca.fmax(v, lo), hi)
+
+    return ca.vertcat(clip(x[0], dom.p_min, dom.p_max), clip(x[1], dom.p_min, dom.p_max), x[2],
+                      clip(x[3], -dom.y_max, dom.y_max))

@@ -1,0 +1,188 @@
+"""Run-time tunable parameters of the embedded step: what an integrator may retune without regenerating.
+
+The generated step reads these from a caller-owned parameter struct instead of baking them in,
+so a retuned library runs exactly the arithmetic of a library regenerated with the same values.
+What stays baked is structural: the plant model and flow fits (the certificate holds for them
+only), the sample period, the t_F range the init's binary powering covers, and the estimator
+and observer kinds.
+
+Three groups:
+
+- gains and limits from the parameter file, with the range its loader enforces
+  (``design.params``), e.g. ``k1``, ``guard.p_lo``;
+- the nominal design's matrices, computed from ``controller.Q_diag`` and ``controller.Ts``
+  (``design.nominal``): feedback gain, delta transition, the sampled loop's (A_cl, G S, S)
+  for the init's plan, and the recovery re-plan gain and horizon;
+- the ESO's steady-state Kalman gain (``design.estimator.eso_gain``) or Levant's L.
+
+Matrices are stored column-major (CasADi's order), as ``values`` returns them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import casadi as ca
+import numpy as np
+
+from design import estimator, nominal
+from design.params import Controller, Guard, Params, Recovery
+
+KINDS = ("proposed", "ism")
+
+
+@dataclass(frozen=True)
+class Tunable:
+    """One entry of the parameter struct: name, size (doubles), unit, allowed range, meaning.
+
+    The range is closed, ``[lo, hi]``, or ``(lo, hi]`` when ``lo_open``; NaN and Inf are never allowed.
+    """
+
+    name: str
+    size: int
+    unit: str
+    lo: float
+    hi: float
+    lo_open: bool
+    doc: str
+
+    def admits(self, v: float) -> bool:
+        """Whether value ``v`` lies in the allowed range (False for NaN and +/-Inf)."""
+        if not math.isfinite(v):
+            return False
+        return (v > self.lo if self.lo_open else v >= self.lo) and v <= self.hi
+
+
+def _field(cls: type, name: str, doc: str, prefix: str = "") -> Tunable:
+    m = next(f for f in fields(cls) if f.name == name).metadata
+    return Tunable(prefix + name, 1, m["unit"], m["lo"], m["hi"], m["lo_open"], doc)
+
+
+def _matrix(name: str, n: int, unit: str, doc: str) -> Tunable:
+    return Tunable(name, n, unit, -math.inf, math.inf, False, doc)
+
+
+_GUARD = tuple(_field(Guard, f.name, "guard limit (design.control_law.validate)", "guard_") for f in fields(Guard))
+_RECOVERY = tuple(_field(Recovery, n, "recovery law (design.recovery)", "rec_")
+                  for n in ("k_p", "k_v", "k_a", "v_lim", "a_lim", "exit_sigma", "exit_dsigma", "exit_ddsigma",
+                            "y_contact"))
+
+
+def table(params: Params, kind: str) -> tuple[Tunable, ...]:
+    """The tunable entries of controller ``kind`` ("proposed" or "ism"), in struct order.
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters; the estimator kind decides which estimator entry exists.
+    kind : str
+        "proposed" (paper eqs. (4), (14), (15)) or "ism" (reference [18]).
+
+    Returns
+    -------
+    tuple of Tunable
+        One entry per struct field; ``size`` doubles each.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind = {kind!r}: allowed values are {list(KINDS)}")
+    ek = params.estimator.kind
+    law: tuple[Tunable, ...]
+    if kind == "proposed":
+        law = (_field(Controller, "k1", "super-twisting gain, eq. (10)"),
+               _field(Controller, "k2", "super-twisting gain, eq. (10)"),
+               _field(Controller, "z_extrapolation", "linear extrapolation of z over the next sample"))
+    else:
+        law = (_field(Controller, "K_ism", "switching gain of [18]"),)
+    out = law + (
+        _field(Controller, "phi_floor", "Phi is divided by max(Phi, phi_floor)"),
+        _matrix("K_fb", 3, "1/s^3, 1/s^2, 1/s", "nominal feedback u_n = -K_fb x_s + delta_3, K_fb = B^T M (eq. (14))"),
+        _matrix("E_delta", 9, "1", "delta_{k+1} = E_delta delta_k, expm(-A_c^T Ts)"),
+        _matrix("A_cl", 9, "1", "sampled nominal loop x_{k+1} = A_cl x_k + G delta_k (init's plan)"),
+        _matrix("GS", 9, "1", "G S of the sampled loop (init's plan)"),
+        _matrix("S", 9, "1", "S = expm(A_c^T Ts) (init's plan)"),
+    )
+    if kind == "proposed":
+        out += (_matrix("K_replan", 9, "1", "delta = K_replan x_s when the recovery law re-plans"),
+                Tunable("N_replan", 1, "samples", 1.0, 2.0**23, False, "horizon of the re-plan, integer"))
+    if ek == "eso":
+        out += (_matrix("L_eso", estimator.N_STATE, "1, 1/s, 1/s^2, 1/s^3, 1/s^4",
+                        "ESO gain, x += L_eso (y - y_prior) (design.estimator.eso_gain)"),)
+    elif ek == "levant":
+        m = next(f for f in fields(type(params.estimator)) if f.name == "L").metadata
+        out += (Tunable("L", 1, m["unit"], m["lo"], m["hi"], m["lo_open"], "Levant differentiator's L"),)
+    out += _GUARD
+    if kind == "proposed":
+        out += _RECOVERY
+    return out
+
+
+def values(params: Params, kind: str) -> dict[str, np.ndarray]:
+    """The values of :func:`table` for these parameters, each a float array of its ``size``.
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters (design/actuator.toml by default).
+    kind : str
+        "proposed" or "ism".
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Name -> values, matrices flattened column-major.
+    """
+    cp, ep, rp = params.controller, params.estimator, params.recovery
+    c = nominal.chain(3, np.diag(cp.Q_diag))
+    Acl, G, S = nominal.sampled_loop(c, cp.Ts)
+
+    def col(m: np.ndarray) -> np.ndarray:
+        return np.asarray(m, dtype=float).flatten(order="F")
+
+    known: dict[str, np.ndarray] = {
+        "K_fb": col(c.B.T @ c.M), "E_delta": col(nominal.delta_transition(c, cp.Ts)), "A_cl": col(Acl),
+        "GS": col(G @ S), "S": col(S),
+    }
+    if kind == "proposed":
+        known["K_replan"] = col(nominal.plan_gain(c, rp.t_replan, cp.Ts))
+        known["N_replan"] = np.array([nominal.horizon_samples(rp.t_replan, cp.Ts)])
+    if ep.kind == "eso":
+        known["L_eso"] = col(estimator.eso_gain(ep, cp.Ts))
+    out: dict[str, np.ndarray] = {}
+    for t in table(params, kind):
+        if t.name in known:
+            v = known[t.name]
+        elif t.name.startswith("guard_"):
+            v = np.array([getattr(params.guard, t.name[6:])])
+        elif t.name.startswith("rec_"):
+            v = np.array([getattr(rp, t.name[4:])])
+        elif t.name == "L":
+            v = np.array([ep.L])
+        else:
+            v = np.array([getattr(cp, t.name)])
+        if v.shape != (t.size,):
+            raise RuntimeError(f"tunable {t.name}: {v.size} values for a field of {t.size}")
+        bad = [float(x) for x in v if not t.admits(float(x))]
+        if bad:
+            raise ValueError(f"tunable {t.name} = {bad[0]!r} [{t.unit}]: allowed range is "
+                             f"{'(' if t.lo_open else '['}{t.lo:g}, {t.hi:g}], finite")
+        out[t.name] = v
+    return out
+
+
+def vector(params: Params, kind: str) -> np.ndarray:
+    """All values of :func:`values` concatenated in struct order (the step's ``par`` input)."""
+    return np.concatenate([values(params, kind)[t.name] for t in table(params, kind)])
+
+
+def symbols(params: Params, kind: str) -> tuple[ca.SX, dict[str, ca.SX]]:
+    """A symbolic ``par`` vector and its named views (matrices reshaped, column-major)."""
+    tab = table(params, kind)
+    par = ca.SX.sym("par", sum(t.size for t in tab))
+    named: dict[str, ca.SX] = {}
+    i = 0
+    for t in tab:
+        v = par[i:i + t.size]
+        named[t.name] = ca.reshape(v, 3, 3) if t.size == 9 else v
+        i += t.size
+    return par, named

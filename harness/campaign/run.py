@@ -1,0 +1,160 @@
+"""Execution of a campaign: serial in this process, or in batches on Dask (a LocalCluster or an
+existing scheduler; same code path). Every worker process loads the compiled library itself from its
+path (casadi Functions are never pickled); ``run_batch`` takes and returns plain data."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+from harness import fastsim as fs
+from harness.campaign.draws import (
+    DELAY_CHOICES,
+    NOISE_SCALE_MAX,
+    P_OFFSET_RANGE,
+    SPREAD_RANGES,
+    V0_MAX_FACTOR,
+    V0_STOP_MARGIN,
+    CampaignConfig,
+    draw,
+    inputs,
+    load_params,
+    sensor_values,
+)
+from harness.campaign.failures import FAIL_MAX_SIGMA, METRIC_COLUMNS, SIM_FAIL_COLUMNS, classify
+from harness.campaign.storage import Rows, controller_settings, read_table, source_state, write_table
+
+BATCH = 25  # runs per Dask task: ~0.25 s of work at 10 s per run, amortises the scheduling
+
+_SIMS: dict[str, fs.FastSim] = {}  # per worker process: library path -> loaded simulator
+
+
+def worker_sim(lib: str) -> fs.FastSim:
+    """The simulator of library ``lib``, loaded once per process (a Dask worker keeps it between tasks)."""
+    if lib not in _SIMS:
+        _SIMS[lib] = fs.FastSim.from_path(lib)
+    return _SIMS[lib]
+
+
+def warm_worker(lib: str) -> None:
+    """Load the library in this (worker) process ahead of the first task."""
+    worker_sim(lib)
+
+
+def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float, params) -> list[dict]:
+    """Simulate runs ``indices`` (executed on a worker: arguments are plain data).
+
+    ``params`` (design.params.Params, a frozen dataclass) is the set the library was built from;
+    passing it keeps the draws consistent with the library even if the TOML file changes meanwhile.
+    """
+    cfg = CampaignConfig(**cfg_dict)
+    sim = worker_sim(lib)
+    rows = []
+    for i in indices:
+        spec = draw(cfg, i, params)
+        p, noise = inputs(spec, p0, sim.config.n_samples, cfg.sensors, params)
+        m = sim.run(p, noise).metrics()
+        reason = classify(m, params.domain.y_max)
+        row = {"seed": cfg.seed, "index": int(i), "t_F": spec.t_F, "reference": spec.reference,
+               **{f"spread_{k}": v for k, v in spec.spread.items()}, **sensor_values(spec, cfg.sensors),
+               "noise_seed": spec.noise_seed,
+               **{k: float(m[k]) for k in METRIC_COLUMNS + SIM_FAIL_COLUMNS}, "failed": bool(reason),
+               "reason": reason}
+        rows.append(row)
+    return rows
+
+
+def batches(indices: Sequence[int], size: int) -> list[list[int]]:
+    """``indices`` cut into consecutive lists of at most ``size`` (the Dask tasks)."""
+    return [list(indices[i:i + size]) for i in range(0, len(indices), size)]
+
+
+def prepare(cfg: CampaignConfig, out: Path, params=None):
+    """Compile (or reuse) the library for ``cfg`` and check/record the campaign configuration.
+
+    ``params``: the parameter set (default: design/actuator.toml, loaded now). Returns (library path,
+    initial pressure, params).
+    """
+    from harness.simulate import leak_equilibrium
+
+    params = params if params is not None else load_params()
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "campaign.json"
+    meta: dict = {}
+    if meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+        old = meta["config"]
+        if old != asdict(cfg):
+            raise ValueError(f"{out}: holds a campaign with config {old}; this one is {asdict(cfg)}: "
+                             "use another --out (or delete it)")
+    lib = str(fs.compile_library(params, cfg.sim_config(params.controller.Ts)))
+    p0 = leak_equilibrium(params, cfg.valve)
+    meta.update({"config": asdict(cfg), "library": lib, "p0": p0, "spread_ranges": SPREAD_RANGES,
+                 "V0_range": {"lo": f"S (y_stop + {V0_STOP_MARGIN:g} m)", "hi": f"{V0_MAX_FACTOR:g} V0"},
+                 "sensors": {"noise_scale_max": NOISE_SCALE_MAX, "p_offset_range": P_OFFSET_RANGE,
+                             "delay_choices": DELAY_CHOICES, **asdict(params.sensors)},
+                 "controller": controller_settings(params), "fail_max_sigma": FAIL_MAX_SIGMA})
+    sources = source_state(params)
+    old_sources = meta.setdefault("sources", sources)  # why: the rows belong to the sources of the first execution
+    if old_sources.get("design_sha256") != sources["design_sha256"]:
+        print(f"warning: {out}: rows made with design sources {old_sources.get('design_sha256')}, now "
+              f"{sources['design_sha256']} (design/ changed): new rows mix controllers; use another --out",
+              file=sys.stderr)
+    meta_path.write_text(json.dumps(meta, indent=1))
+    return lib, p0, params
+
+
+def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, scheduler: str | None = None,
+            progress: bool = True, batch: int = BATCH, params=None) -> Rows:
+    """Run indices [0, n) not yet in ``out/runs.parquet``; return the whole table sorted by index."""
+    from tqdm import tqdm
+
+    lib, p0, params = prepare(cfg, out, params)
+    table_path = out / "runs.parquet"
+    old = read_table(table_path)
+    done = {int(r["index"]) for r in old}
+    todo = [i for i in range(n) if i not in done]
+    rows: list[dict] = []
+    bar = tqdm(total=len(todo), desc=f"campaign seed {cfg.seed}", unit="run", disable=not progress or not todo,
+               mininterval=0.5)
+    cfg_dict = asdict(cfg)
+    t_start = time.perf_counter()
+    if todo and workers == 0 and scheduler is None:
+        for b in batches(todo, batch):
+            rows.extend(run_batch(lib, cfg_dict, b, p0, params))
+            bar.update(len(b))
+    elif todo:
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(scheduler)
+        try:
+            bs = batches(todo, batch)
+            futures = client.map(run_batch, [lib] * len(bs), [cfg_dict] * len(bs), bs, [p0] * len(bs),
+                                 [params] * len(bs), pure=False)
+            for fut in as_completed(futures):
+                part = fut.result()
+                rows.extend(part)
+                bar.update(len(part))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    bar.close()
+    if todo:  # why: the summary reports the cost of the runs, not of a later resume that only re-plots
+        meta = json.loads((out / "campaign.json").read_text())
+        meta["last_execution"] = {"new_runs": len(todo), "wall_s": time.perf_counter() - t_start,
+                                  "workers": workers, "scheduler": scheduler}
+        (out / "campaign.json").write_text(json.dumps(meta, indent=1))
+    table = sorted(old + rows, key=lambda r: r["index"])
+    if rows or not table_path.exists():
+        write_table(table, table_path)
+    return table

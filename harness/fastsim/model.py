@@ -1,0 +1,266 @@
+"""The symbolic closed-loop model of the fast simulator: sensors, delay line, RK4 plant step, loop state.
+
+One sample of the closed loop (sensors, controller step, fixed-step integration of the truth plant
+over the 1 ms hold, the in-loop accumulators of harness.metrics and of the simulator-failure checks,
+:mod:`harness.fastsim.simfail`) is a CasADi SX Function. ``mapaccum`` chains it over a decimation
+block and again over the run, and the controller's ``init`` is composed in front (:func:`build`). The
+sines of the reference and of the force are advanced by exact rotations inside the loop.
+
+Sensors: the two kinds of ``harness.simulate.Sensors``, sample for sample. ``"ideal"``: exact p_N,
+p_P, v, y and dv/dt at the sample. ``"bench"``: y plus the noise input, quantised to ``y_quant``
+(round to nearest); p_N + noise - ``p_offset`` and p_P + noise + ``p_offset``; v and a are NaN (no
+sensor: the configured step must not read them, see ``control_law.measured_fields``). Either kind is
+delayed by ``delay`` samples (0 .. ``Config.max_delay``): the controller at sample k reads the sensor
+sample of k - delay, the first one (k = 0) until then.
+
+Integrator: classical RK4 with ``Config.substeps`` steps per sample (input held, F_ext at the stage
+times); see the package docstring for the measured error per sub-step count. No implicit scheme is
+needed off the end stops: the pressure dynamics are mild (pneumatic spring ~150 rad/s, h lambda ~ 0.07
+at h = 0.5 ms), and the ISO square root at p -> p_s only makes an explicit step overshoot the supply
+pressure by ~(h k)^2 ~ 1 Pa. The stiff part is the end stops (fast eigenvalue
+(c + sqrt(c^2 - 4 k M)) / 2M: -5.3e3 1/s at M = 3.4 kg, -6.8e3 1/s at 2.72 kg): h = 0.5 ms leaves
+RK4's stability interval (h |lambda| <= 2.785) below M = 3.27 kg, and such a run blew up on the stop.
+So a sample that may touch a stop (|y| + |v| Ts + CONTACT_MARGIN >= y_stop) is integrated with
+``contact_substeps`` = 16 steps instead (h = 62.5 us, stable well below M ~ 1 kg; 8 steps left 7.4 um
+at the first contact sample of the test's 6 kN push with the tuned controller, 16 steps 0.27 um)
+through a CasADi switch, which evaluates only the branch taken: a run that stays off the stops costs
+what it did.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from design import control_law
+from design.params import Params
+from design.plant import truth_rhs
+from harness import metrics
+
+from .layout import (
+    ACC_NAMES,
+    PHASOR_NAMES,
+    SPREAD_NAMES,
+    Config,
+    c_param_names,
+    delay_names,
+    input_names,
+    n_force,
+    state_names,
+)
+from .simfail import SIM_FAIL_ACC0, sim_fail_bits, update_sim_fail
+
+# A sample starting within |v| Ts + this of a stop may reach it: covers 0.5 a Ts^2 for |a| <= 2000 m/s^2
+# (S p_s / M + F_ext / M ~ 1.3e3 m/s^2 at the campaign's lightest 2.72 kg).
+CONTACT_MARGIN = 1e-3  # m
+
+
+def _sense(params: Params, cfg: Config, P: dict[str, ca.SX], x: ca.SX, noise: ca.SX, F: ca.SX,
+           spread: dict[str, ca.SX]) -> ca.SX:
+    """The sensor sample at the sample (force F there), before the delay: MEAS_NAMES as
+    ``harness.simulate.Sensors.measure`` forms it."""
+    if cfg.sensors == "ideal":
+        a = truth_rhs(params, x, 0.0, F, cfg.valve, spread=spread)[2]  # dv/dt does not depend on u
+        return ca.vertcat(x[0], x[1], x[2], x[3], a)
+    q = P["y_quant"]
+    y = x[3] + noise[0]
+    q_safe = ca.if_else(q > 0, q, 1.0)  # why: both if_else branches are evaluated; avoid y/0
+    # floor(r + 0.5) is np.round except on exact ties (r = n + 1/2), which noise makes measure zero
+    y = ca.if_else(q > 0, q_safe * ca.floor(y / q_safe + 0.5), y)
+    off = P["p_offset"]
+    nan = ca.SX(float("nan"))  # no velocity or acceleration sensor
+    return ca.vertcat(x[0] + noise[1] - off, x[1] + noise[2] + off, nan, y, nan)
+
+
+def _sensed_fields(cfg: Config) -> tuple[int, ...]:
+    """Indices into MEAS_NAMES the sensors produce: all for ideal ones; bench: p_N, p_P, y (v, a are NaN)."""
+    if cfg.sensors == "ideal":
+        return tuple(range(len(control_law.MEAS_NAMES)))
+    return tuple(control_law.MEAS_NAMES.index(n) for n in ("p_N", "p_P", "y"))
+
+
+def _delay(cfg: Config, P: dict[str, ca.SX], m: ca.SX, line: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The measurement the controller reads and the delay line after the sample: (meas, line_next).
+
+    ``line`` holds the sensor samples of k - 1 .. k - max_delay (all the first sample before k = 1),
+    so ``meas`` is the sample of k - delay, or the first one while k < delay (Sensors.measure).
+    """
+    nm = len(control_law.MEAS_NAMES)
+    if cfg.max_delay == 0:
+        return m, line
+    fields = _sensed_fields(cfg)  # bench v and a stay NaN whatever the delay (kept out of the state)
+    d = P["delay"]
+    out = [m[i] for i in range(nm)]
+    for i in fields:
+        for j in range(1, cfg.max_delay + 1):
+            out[i] = ca.if_else(d == j, line[(j - 1) * nm + i], out[i])
+    stored = ca.vertcat(*[m[i] if i in fields else ca.SX(0) for i in range(nm)])
+    return ca.vertcat(*out), ca.vertcat(stored, line[:(cfg.max_delay - 1) * nm])
+
+
+def _rk4(params: Params, valve: str, n_sub: int, x: ca.SX, u: ca.SX, F: list[ca.SX],
+         spread: dict[str, ca.SX], k1_first: ca.SX | None = None) -> ca.SX:
+    """Truth plant over one sample with u held: ``n_sub`` classical RK4 steps.
+
+    ``F[j]`` is F_ext at t_k + j h / 2 (the stage times), j = 0 .. 2 n_sub; ``k1_first``: the rhs at
+    (x, F[0]) if already computed.
+    """
+    h = params.controller.Ts / n_sub
+
+    def f(xx: ca.SX, Fj: ca.SX) -> ca.SX:
+        return truth_rhs(params, xx, u, Fj, valve, spread=spread)
+
+    for i in range(n_sub):
+        k1 = k1_first if (i == 0 and k1_first is not None) else f(x, F[2 * i])
+        k2 = f(x + 0.5 * h * k1, F[2 * i + 1])
+        k3 = f(x + 0.5 * h * k2, F[2 * i + 1])
+        k4 = f(x + h * k3, F[2 * i + 2])
+        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def _integrator(params: Params, cfg: Config, n_sub: int, cpn: tuple[str, ...]) -> ca.Function:
+    """``(x, k1, u, sin_F, cos_F, p) -> x_next``: ``n_sub`` RK4 steps, F_ext at the stages from the phasor at t_k.
+
+    ``k1``: the rhs at the sample (computed with the measurement, which shares most of it).
+    """
+    x, k1, u = ca.SX.sym("x", 4), ca.SX.sym("k1", 4), ca.SX.sym("u")
+    sF, cF = ca.SX.sym("sin_F"), ca.SX.sym("cos_F")
+    p = ca.SX.sym("p", len(cpn))
+    P = {n: p[i] for i, n in enumerate(cpn)}
+    stride = cfg.contact_substeps // n_sub  # why: the force parameters are on the finest stage grid
+    F = [P["F_amp"] * sF] + [P["F_amp"] * (sF * P[f"F_tau_c{j}"] + cF * P[f"F_tau_s{j}"])
+                             for j in range(stride, n_force(cfg), stride)]
+    x_next = _rk4(params, cfg.valve, n_sub, x, u, F, {n: P[n] for n in SPREAD_NAMES}, k1_first=k1)
+    # cse: the RK4 stages share subexpressions (e.g. the force at t + h/2) that SX does not merge itself.
+    return ca.Function(f"fastsim_rk4_{n_sub}", [x, k1, u, sF, cF, p], [x_next], {"cse": True})
+
+
+def _near_stop(params: Params, x: ca.SX) -> ca.SX:
+    """True if the sample starting at ``x`` may reach an end stop (see :data:`CONTACT_MARGIN`)."""
+    Ts = params.controller.Ts
+    return ca.fabs(x[3]) + ca.fabs(x[2]) * Ts + CONTACT_MARGIN >= params.plant.y_stop
+
+
+
+@dataclass
+class Functions:
+    """The symbolic pieces: per-sample ``step``, the whole-run ``run``, and their sizes."""
+
+    step: ca.Function
+    run: ca.Function
+    n_state: int
+    n_rec: int
+
+
+def build(params: Params, cfg: Config) -> Functions:
+    """Build the per-sample Function and the whole-run Function ``run(p, W) -> (X_final, REC)``.
+
+    ``p``: :func:`c_param_names`; ``W``: len(input_names(cfg)) x n_samples (the sensor noise);
+    ``X_final``: :func:`state_names`; ``REC``: :func:`rec_names` x
+    (n_samples / decimation), the first sample of each decimation block.
+    """
+    if cfg.sensors == "bench" and params.estimator.kind == "measured":
+        raise ValueError("Config.sensors = 'bench' has no velocity or acceleration sensor: estimator.kind = "
+                         "'measured' needs sensors 'ideal'; choose estimator 'levant' or 'eso'")
+    ctrl = control_law.build(params, cfg.kind)  # rebuilt every time: the controller may change
+    Ts = params.controller.Ts
+    nc = len(control_law.STATE_NAMES)
+    nm, nr = len(control_law.MEAS_NAMES), len(control_law.REF_NAMES)
+    names = state_names(cfg.max_delay)
+    nx = len(names)
+    nd = len(delay_names(cfg.max_delay))
+    nw = len(input_names(cfg))
+    ia = {n: names.index(n) for n in ACC_NAMES}
+
+    cpn = c_param_names(cfg)
+    p = ca.SX.sym("p", len(cpn))
+    P = {n: p[i] for i, n in enumerate(cpn)}
+    spread = {n: P[n] for n in SPREAD_NAMES}
+    X = ca.SX.sym("X", nx)
+    w = ca.SX.sym("w", nw)
+    x, c, line, k = X[0:4], X[4:4 + nc], X[4 + nc:4 + nc + nd], X[4 + nc + nd]
+    sR, cR, sF, cF = (X[names.index(n)] for n in PHASOR_NAMES)
+    A = {n: X[ia[n]] for n in ACC_NAMES}
+    t = k * Ts
+    noise = w
+    a_r, om_r = P["ref_amp"], P["ref_omega"]
+    ref = ca.vertcat(P["ref_offset"] + a_r * sR, a_r * om_r * cR, -a_r * om_r**2 * sR, -a_r * om_r**3 * cR)
+    assert ref.numel() == nr
+    F0 = P["F_amp"] * sF
+    phasors_next = [sR * P["ref_rot_c"] + cR * P["ref_rot_s"], cR * P["ref_rot_c"] - sR * P["ref_rot_s"],
+                    sF * P["F_rot_c"] + cF * P["F_rot_s"], cF * P["F_rot_c"] - sF * P["F_rot_s"]]
+
+    meas, line_next = _delay(cfg, P, _sense(params, cfg, P, x, noise, F0, spread), line)
+    assert meas.numel() == nm
+    u, c_next, diag = ctrl.step(c, meas, ref)
+    # The first RK4 stage is evaluated here: with ideal sensors it shares dv/dt with the measurement.
+    k1 = truth_rhs(params, x, u, F0, cfg.valve, spread=spread)
+    near = _near_stop(params, x)  # why also without the switch: the stability check includes the stop
+    h = ca.if_else(near, Ts / cfg.contact_substeps, Ts / cfg.substeps)
+    fail_bits = sim_fail_bits(params, P, x, h, near)
+
+    # The metrics of harness.metrics (the definition harness.simulate.metrics folds over a recorded run),
+    # accumulated at every sample from the state the sample starts at; then the failure record.
+    status = diag[control_law.DIAG_NAMES.index("status")]
+    acc = {**metrics.accumulate(A, k=k, x=x, u=u, y_ref=ref[0], status=status, xs=diag[0:3], t_F=P["t_F"], Ts=Ts,
+                                n_samples=cfg.n_samples),
+           **update_sim_fail(A, fail_bits, k, x)}
+    rest_next = ca.vertcat(c_next, line_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
+    rec = ca.vertcat(t, x, u, meas, ref, diag)
+    # Everything but the plant integration is one SX function (cse: one evaluation of shared terms).
+    pre = ca.Function("fastsim_pre", [X, p, w], [u, k1, near, rest_next, rec], {"cse": True})
+
+    # The plant step: the contact integrator only on samples that may reach a stop. A CasADi switch
+    # (not if_else on SX, which evaluates both branches) so that the off-stop samples do not pay for it.
+    coarse = _integrator(params, cfg, cfg.substeps, cpn)
+    if cfg.contact_substeps != cfg.substeps:
+        integrate = ca.Function.if_else("fastsim_integrate", _integrator(params, cfg, cfg.contact_substeps, cpn),
+                                        coarse)
+    Xm, pmx, wm = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw)
+    u_m, k1_m, near_m, rest_m, rec_m = pre(Xm, pmx, wm)
+    phasor = [Xm[names.index(n)] for n in ("sin_F", "cos_F")]
+    if cfg.contact_substeps != cfg.substeps:
+        x_next = integrate(near_m, Xm[0:4], k1_m, u_m, *phasor, pmx)
+    else:
+        x_next = coarse(Xm[0:4], k1_m, u_m, *phasor, pmx)
+    step = ca.Function("fastsim_step", [Xm, pmx, wm], [ca.vertcat(x_next, rest_m), rec_m], ["X", "p", "w"],
+                       ["X_next", "rec"])
+
+    # Decimation block: D samples, keep the final state and the first sample's record.
+    D = cfg.decimation
+    inner = step.mapaccum("fastsim_block_map", D)
+    Xb, pb, wb = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw, D)
+    Xs, recs = inner(Xb, pb, wb)
+    block = ca.Function("fastsim_block", [Xb, pb, wb], [Xs[:, D - 1], recs[:, 0]])
+    outer = block.mapaccum("fastsim_outer", cfg.n_samples // D)
+
+    # The final state (after the last sample) is checked as well; no step is taken from it.
+    Xf = ca.SX.sym("X", nx)
+    Af = {n: Xf[ia[n]] for n in ACC_NAMES}
+    upd = update_sim_fail(Af, sim_fail_bits(params, P, Xf[0:4]), Xf[names.index("k")], Xf[0:4])
+    Xf_out = ca.SX(Xf)
+    for n, v in upd.items():
+        Xf_out[ia[n]] = v
+    finish = ca.Function("fastsim_finish", [Xf, p], [Xf_out])
+
+    # Whole run: first measurement -> controller init -> chained samples -> final check.
+    pm = ca.MX.sym("p", p.numel())
+    W = ca.MX.sym("W", nw, cfg.n_samples)
+    x0s, w0 = ca.SX.sym("x0", 4), ca.SX.sym("w0", nw)
+    m0 = _sense(params, cfg, P, x0s, w0, ca.SX(0), spread)  # the sensor sample at k = 0 (any delay reads it)
+    # The delay line starts full of it; bench v, a slots are 0 (never read, see _delay).
+    fields0 = ca.vertcat(*[m0[i] if i in _sensed_fields(cfg) else ca.SX(0) for i in range(m0.numel())])
+    first = ca.Function("fastsim_first", [x0s, p, w0], [m0, ca.repmat(fields0, cfg.max_delay, 1)])
+    x0 = ca.vertcat(pm[cpn.index("p0_N")], pm[cpn.index("p0_P")], 0, 0)
+    meas0, line0 = first(x0, pm, W[:, 0])
+    a0, om0 = pm[cpn.index("ref_amp")], pm[cpn.index("ref_omega")]
+    ref0 = ca.vertcat(pm[cpn.index("ref_offset")], a0 * om0, 0, -a0 * om0**3)  # the reference at t = 0
+    c0 = ctrl.init(pm[cpn.index("t_F")], meas0, ref0)[0]
+    acc0 = {**metrics.initial(), **SIM_FAIL_ACC0}
+    X0 = ca.vertcat(x0, c0, line0, 0, 0, 1, 0, 1, *[acc0[n] for n in ACC_NAMES])
+    Xall, REC = outer(X0, pm, W)
+    run = ca.Function("fastsim_run", [pm, W], [finish(Xall[:, -1], pm), REC], ["p", "W"], ["X_final", "rec"])
+    return Functions(step=step, run=run, n_state=nx, n_rec=int(rec.numel()))
+
