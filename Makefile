@@ -49,11 +49,12 @@ report: venv
 report-c: venv codegen
 	$(PYTHON) -m harness.experiments --out report/c --controller c
 
-## bench: controller step timings (C loop, ctypes, CasADi) and closed-loop simulators side by side
+## bench: the C step next to a minimal generated step of the law, ctypes, CasADi; the closed-loop simulators
+## side by side (fast, plain C loop, CVODES, scipy) and the fast simulator against commit 0380609 (needs git)
 bench: venv
 	mkdir -p docs
 	$(PYTHON) -m harness.bench_controller | tee docs/bench_controller.txt
-	$(PYTHON) -m harness.bench_sim | tee docs/bench_sim.txt
+	$(PYTHON) -m harness.bench_sim --baseline 0380609 | tee docs/bench_sim.txt
 
 campaign: venv
 	$(PYTHON) -m harness.campaign --n 40 --seed 1 --out report/campaign

@@ -18,7 +18,20 @@ from design import params as params_mod
 
 
 def stale_diff(g: Generated, directory: Path) -> str:
-    """Unified diff from ``directory`` to the fresh rendering ``g`` ('' when identical)."""
+    """Unified diff from ``directory`` to the fresh rendering ``g`` ('' when identical).
+
+    Parameters
+    ----------
+    g : Generated
+        The fresh rendering (:func:`codegen.generate.render`).
+    directory : Path
+        The tree on disk to compare, normally generated/ (may not exist).
+
+    Returns
+    -------
+    str
+        The unified diff of every file that differs, is missing or is extra; '' when identical.
+    """
     directory = Path(directory)
     on_disk = {p.name for p in directory.iterdir() if p.is_file()} if directory.exists() else set()
     names = sorted(set(g.files) | on_disk)
@@ -34,6 +47,20 @@ def stale_diff(g: Generated, directory: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m codegen``: generate, optionally check or build, print the summary.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        ``--out DIR``, ``--check``, ``--no-build``, ``--params FILE`` (see ``--help``); None reads
+        ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 if generated/ is stale (``--check``), no compiler was found or a
+        build failed, 2 if the parameter file is invalid.
+    """
     ap = Parser(prog="python -m codegen", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="write the tree here instead of generated/ (no build)")
     ap.add_argument("--check", action="store_true", help="fail with a diff if generated/ is stale")

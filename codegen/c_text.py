@@ -11,7 +11,23 @@ from design import tunable
 
 
 def c_double(v: float) -> str:
-    """Shortest round-trip literal, which C parses to the same double."""
+    """Shortest round-trip literal, which C parses to the same double.
+
+    Parameters
+    ----------
+    v : float
+        The value (any unit; the literal carries none).
+
+    Returns
+    -------
+    str
+        ``repr(float(v))``, e.g. "0.001" or "1e-06".
+
+    Raises
+    ------
+    ValueError
+        If v is NaN or +/-Inf (no C literal).
+    """
     s = repr(float(v))
     if not all(c in "0123456789.e+-" for c in s):
         raise ValueError(f"constant {v!r}: not a finite double, cannot be baked into C")
@@ -19,26 +35,100 @@ def c_double(v: float) -> str:
 
 
 def banner(comment_open: str, comment_line: str, comment_close: str, lines: list[str]) -> str:
+    """A comment block of ``lines`` for the top of a generated file.
+
+    Parameters
+    ----------
+    comment_open : str
+        The block's first line, e.g. "/*".
+    comment_line : str
+        The prefix of each text line, e.g. " * " (trailing blanks are stripped).
+    comment_close : str
+        The block's last line, e.g. " */"; "" for none.
+    lines : list of str
+        The text lines.
+
+    Returns
+    -------
+    str
+        The block, newline-terminated.
+    """
     body = [comment_open, *(f"{comment_line}{ln}".rstrip() for ln in lines)]
     body += [comment_close] if comment_close else []
     return "\n".join(body) + "\n"
 
 
 def c_ptr(expr: str, fl: Field) -> str:
+    """A C pointer to the struct field ``expr``: the array itself, or the address of a scalar.
+
+    Parameters
+    ----------
+    expr : str
+        C expression of the field, e.g. "state->x.delta".
+    fl : Field
+        The field's layout entry (its ``size`` decides).
+
+    Returns
+    -------
+    str
+        ``expr`` if the field is an array (size > 1), else ``&expr``.
+    """
     return expr if fl.size > 1 else f"&{expr}"
 
 
 def c_field(fl: Field, real: str, width: int = 26) -> str:
+    """One struct member declaration with its unit and meaning as a comment.
+
+    Parameters
+    ----------
+    fl : Field
+        The field: name, size, unit, meaning.
+    real : str
+        The C real type name, e.g. "pt3sm_real".
+    width : int, optional
+        Column the comment starts at (characters after the 4-blank indent).
+
+    Returns
+    -------
+    str
+        E.g. "    pt3sm_real p_N;  /* Pa */" (no newline).
+    """
     decl = f"{real} {fl.name}" + (f"[{fl.size}]" if fl.size > 1 else "") + ";"
     note = f"{fl.unit}: {fl.doc}" if fl.doc else fl.unit
     return f"    {decl:<{width}} /* {note} */"
 
 
 def c_literal(v: float) -> str:
+    """:func:`c_double` of a finite ``v``, '' for an infinite bound.
+
+    Parameters
+    ----------
+    v : float
+        A range bound (any unit).
+
+    Returns
+    -------
+    str
+        The literal, or '' if v is not finite.
+    """
     return c_double(v) if math.isfinite(v) else ""
 
 
 def par_checks(par: tuple[tunable.Tunable, ...], P: str) -> str:
+    """The C statements of ``P_params_check``: every entry finite and in its range.
+
+    Parameters
+    ----------
+    par : tuple of Tunable
+        The tunable entries (``design.tunable.table``), with their ranges in their units.
+    P : str
+        The C prefix, e.g. "pt3sm".
+
+    Returns
+    -------
+    str
+        One statement per entry (a loop for arrays) that clears ``ok`` on a bad value.
+    """
     lines = []
     for t in par:
         conds = [f"{P}_finite(v)"]
@@ -56,6 +146,25 @@ def par_checks(par: tuple[tunable.Tunable, ...], P: str) -> str:
 
 
 def par_defaults(par: tuple[tunable.Tunable, ...], values: dict[str, np.ndarray]) -> str:
+    """The initialiser of ``P_params_default``: one line per entry, in struct order.
+
+    Parameters
+    ----------
+    par : tuple of Tunable
+        The tunable entries (``design.tunable.table``).
+    values : dict of str to numpy.ndarray
+        Their values (``design.tunable.values``), each in its entry's unit, matrices column-major.
+
+    Returns
+    -------
+    str
+        The initialiser lines, each commented with the entry's name.
+
+    Raises
+    ------
+    ValueError
+        If a value is not finite (from :func:`c_double`).
+    """
     lines = []
     for t in par:
         v = values[t.name]

@@ -93,7 +93,26 @@ class CApi:
 
 
 def params_struct(api: CApi, values: dict[str, np.ndarray]) -> ctypes.Structure:
-    """A ``P_params`` filled from ``design.tunable.values`` (name -> array)."""
+    """A ``P_params`` filled from ``design.tunable.values`` (name -> array).
+
+    Parameters
+    ----------
+    api : CApi
+        The controller's bindings (its layout names the fields).
+    values : dict of str to numpy.ndarray
+        Entry name -> values, each in its entry's unit (``design.tunable.table``), matrices
+        column-major.
+
+    Returns
+    -------
+    ctypes.Structure
+        A new ``P_params``.
+
+    Raises
+    ------
+    ValueError
+        If an entry has the wrong number of values.
+    """
     out = api.Params()
     for f in api.layout.par:
         v = np.asarray(values[f.name], dtype=float).reshape(-1)
@@ -153,12 +172,49 @@ class CController:
         self._rv[:] = _vector("ref", ref, len(control_law.REF_NAMES))
 
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
-        """Initialise from the first sample with ``self.par``; returns the status word."""
+        """Initialise from the first sample with ``self.par``; returns the status word.
+
+        Parameters
+        ----------
+        t_F : float
+            Predefined convergence time [s] (clamped by the library to [T_F_MIN, T_F_MAX]).
+        meas : numpy.ndarray
+            Measurements [p_N, p_P, v, y, a] (5,) [Pa, Pa, m/s, m, m/s^2].
+        ref : numpy.ndarray
+            Reference [y_ref, dy_ref, ddy_ref, dddy_ref] (4,) [m, m/s, m/s^2, m/s^3].
+
+        Returns
+        -------
+        int
+            ``P_init``'s status word (``P_STATUS_*`` bits).
+
+        Raises
+        ------
+        ValueError
+            If ``meas`` or ``ref`` does not have 5 or 4 entries.
+        """
         self._load_inputs(meas, ref)
         return int(self.api.init(self._sp, self._pp, float(t_F), self._mp, self._rp))
 
     def retune(self, values: dict[str, np.ndarray]) -> int:
-        """Set the parameters (name -> values, as ``design.tunable.values``) through ``P_set_params``."""
+        """Set the parameters (name -> values, as ``design.tunable.values``) through ``P_set_params``.
+
+        Parameters
+        ----------
+        values : dict of str to numpy.ndarray
+            Entry name -> values, each in its entry's unit (``design.tunable.table``).
+
+        Returns
+        -------
+        int
+            ``P_set_params``'s status word: 0 if accepted (``self.par`` then holds them), else the
+            rejection bits (e.g. ``P_STATUS_PARAM_INVALID``) and the old parameters stay.
+
+        Raises
+        ------
+        ValueError
+            If an entry has the wrong number of values.
+        """
         new = params_struct(self.api, values)
         status = int(self.api.set_params(self._sp, ctypes.byref(new)))
         if status == 0:
@@ -167,7 +223,26 @@ class CController:
         return status
 
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
-        """One sample: (u [V], diag in DIAG_NAMES order, status as float last)."""
+        """One sample: (u [V], diag in DIAG_NAMES order, status as float last).
+
+        Parameters
+        ----------
+        meas, ref : numpy.ndarray
+            This sample's measurements and reference, laid out as for :meth:`init`.
+
+        Returns
+        -------
+        u : float
+            Control voltage [V], saturated to [-U_MAX, U_MAX].
+        diag : numpy.ndarray
+            The diagnostics in ``DIAG_NAMES`` order with their ``DIAG_UNITS`` (sigma [m], ...,
+            u_raw [V]), the status word last (as a float).
+
+        Raises
+        ------
+        ValueError
+            On wrongly sized inputs (the check of :meth:`init`).
+        """
         self._load_inputs(meas, ref)
         status = self.api.step(self._sp, self._mp, self._rp, self._op)
         diag = np.empty(len(control_law.DIAG_NAMES))
@@ -176,7 +251,27 @@ class CController:
         return float(self._ov[0]), diag
 
     def step_full(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, dict[str, float], int]:
-        """One sample: (u [V], diagnostics by name, status word)."""
+        """One sample: (u [V], diagnostics by name, status word).
+
+        Parameters
+        ----------
+        meas, ref : numpy.ndarray
+            Passed on to :meth:`step` unchanged.
+
+        Returns
+        -------
+        u : float
+            Control voltage [V].
+        diag : dict of str to float
+            ``DIAG_NAMES`` -> value, in ``DIAG_UNITS``.
+        status : int
+            The status word (``P_STATUS_*`` bits).
+
+        Raises
+        ------
+        ValueError
+            From :meth:`step`.
+        """
         u, d = self.step(meas, ref)
         return u, dict(zip(control_law.DIAG_NAMES, (float(v) for v in d), strict=True)), int(self._out.status)
 
@@ -187,7 +282,18 @@ class CController:
 
     @x.setter
     def x(self, value: np.ndarray) -> None:
-        """Set the state directly (tests start from arbitrary states) after a successful init."""
+        """Set the state directly (tests start from arbitrary states) after a successful init.
+
+        Parameters
+        ----------
+        value : numpy.ndarray
+            The state in ``STATE_NAMES`` order with its ``STATE_UNITS`` (16,).
+
+        Raises
+        ------
+        ValueError
+            If the state is not initialised, or ``value`` has the wrong size.
+        """
         if self._state.ready != READY_WORD:
             raise ValueError(f"{self.prefix}: the state is not initialised (ready = {self._state.ready:#x}); "
                              "call init first, then set x")
@@ -195,5 +301,16 @@ class CController:
 
 
 def library(path: Path | str) -> ctypes.CDLL:
-    """Load a shared library by path."""
+    """Load a shared library by path.
+
+    Parameters
+    ----------
+    path : Path or str
+        The shared library (e.g. built by ``codegen.build``).
+
+    Returns
+    -------
+    ctypes.CDLL
+        The loaded library.
+    """
     return ctypes.CDLL(str(path))

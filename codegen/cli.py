@@ -17,6 +17,16 @@ class Parser(argparse.ArgumentParser):
         ----------
         message : str
             What was wrong with the arguments (argparse's text).
+
+        Returns
+        -------
+        NoReturn
+            Never returns: it always raises.
+
+        Raises
+        ------
+        SystemExit
+            With code 2.
         """
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)

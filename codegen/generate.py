@@ -126,11 +126,35 @@ class Generated:
 
 
 def params_digest(params: Params) -> str:
-    """Digest of the parameter values (not of the file's comments or path)."""
+    """Digest of the parameter values (not of the file's comments or path).
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters.
+
+    Returns
+    -------
+    str
+        The first 16 hex digits of the SHA-256 of their repr, ``source`` blanked.
+    """
     return hashlib.sha256(repr(dataclasses.replace(params, source="")).encode()).hexdigest()[:16]
 
 
 def source_name(params: Params) -> str:
+    """The parameter file's name for the banners: relative to the repository when inside it.
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters (``params.source`` is read).
+
+    Returns
+    -------
+    str
+        A POSIX path relative to the repository root, else the file's base name;
+        "<in-memory parameters>" when there is no file.
+    """
     if not params.source:
         return "<in-memory parameters>"
     p = Path(params.source).resolve()
@@ -141,7 +165,18 @@ def source_name(params: Params) -> str:
 
 
 def status_bits() -> list[tuple[str, int, str]]:
-    """(name, value, comment) of every STATUS_* constant of design.signals, in bit order."""
+    """(name, value, comment) of every STATUS_* constant of design.signals, in bit order.
+
+    Returns
+    -------
+    list of (str, int, str)
+        Name, its bit value and the comment on its line in design/signals.py, by increasing value.
+
+    Raises
+    ------
+    ValueError
+        If a constant is not a single power of two.
+    """
     src = inspect.getsource(signals)
     comments = dict(re.findall(r"^(STATUS_\w+)\s*=.*?#\s*(.*)$", src, flags=re.M))
     bits = [(n, int(getattr(signals, n)), comments.get(n, "")) for n in dir(signals) if n.startswith("STATUS_")]
@@ -261,7 +296,7 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
     ]
     vw = max(len(c_double(v)) for _, v, _, _ in consts)
     const_defines = "\n".join(f"#define {PU}_{n:<12} {c_double(v):<{vw}} /* {u}: {c} */" for n, v, u, c in consts)
-    state_bytes_text = f"{code.x_bytes} B of state, a pointer and a flag"
+    state_bytes_text = f"{P}_x ({code.x_bytes} B), a parameter pointer and a ready word"
     aliases = ("" if real == "double" else
                "\n".join(f"#define {P}_{n} {api}_{n}" for n in API_NAMES) + "\n")
     tun = ctrl.tunables
@@ -298,8 +333,9 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
         "REAL_BITS": str(8 * real_bytes),
         "REAL_OTHER": "float" if real == "double" else "double",
         "REAL_MAX": "DBL_MAX" if real == "double" else "FLT_MAX",
-        "LINK_NOTE": (f"{P}_f32_init, ...: the float build" if real == "double"
-                      else f"this build's are {api}_init, ...; the macros below map {P}_init, ... onto them"),
+        "LINK_NOTE": (f"The float build exports other names ({P}_f32_init, ...)" if real == "double"
+                      else f"This float build exports {api}_init, ... (the macros below map {P}_init, ... onto "
+                           f"them), the double build {P}_init, ..."),
         "ALIASES": aliases,
         "STATUS_DEFINES": status_defines,
         "KERNEL_MASK": f"UINT32_C({kernel_mask:#07x})",
@@ -341,7 +377,25 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
 
 
 def render(params: Params) -> Generated:
-    """Render the whole generated/ tree in memory."""
+    """Render the whole generated/ tree in memory.
+
+    Parameters
+    ----------
+    params : Params
+        The parameter set baked into every target (its digest and file name go into the banners).
+
+    Returns
+    -------
+    Generated
+        Every file (name -> bytes: both targets' ``P.h``, ``P.c``, ``P_kernel.inc`` and
+        SUMMARY.txt) and the figures.
+
+    Raises
+    ------
+    ValueError
+        From :func:`render_controller` (an identity string too long, inconsistent status masks)
+        or a value that cannot be baked into C.
+    """
     digest, source = params_digest(params), source_name(params)
     files: dict[str, bytes] = {}
     codes = []
@@ -361,7 +415,15 @@ def render(params: Params) -> Generated:
 
 
 def write_tree(files: dict[str, bytes], target: Path) -> None:
-    """Replace directory ``target`` by exactly ``files``: build a sibling, then swap by rename."""
+    """Replace directory ``target`` by exactly ``files``: build a sibling, then swap by rename.
+
+    Parameters
+    ----------
+    files : dict of str to bytes
+        File name -> contents (written mode 0644, the directory 0755).
+    target : Path
+        The directory to replace (created with its parents if missing).
+    """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
@@ -384,7 +446,20 @@ def write_tree(files: dict[str, bytes], target: Path) -> None:
 
 
 def generate(params: Params, out_dir: Path = GENERATED) -> Generated:
-    """Render and write the tree to ``out_dir``."""
+    """Render and write the tree to ``out_dir``.
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters.
+    out_dir : Path, optional
+        Directory to replace; default generated/.
+
+    Returns
+    -------
+    Generated
+        What was written (:func:`render`).
+    """
     g = render(params)
     write_tree(g.files, out_dir)
     return g

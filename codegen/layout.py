@@ -77,6 +77,28 @@ def per_field(f: ca.Function, name: str, ins: list[tuple[str, tuple[Field, ...]]
 
     The C wrapper then passes a pointer to each field (no packing); the arithmetic is
     the same graph, so the results are those of ``f``.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        The kernel with vector inputs and outputs (e.g. ``Controller.step_p``).
+    name : str
+        Name of the new Function (its C symbol).
+    ins : list of (str, tuple of Field)
+        Per input of ``f``, in order: a tag and the struct fields it is split into; the
+        arguments are named ``<tag>_<field>``.
+    outs : list of (str, tuple of Field)
+        The same for the outputs of ``f``.
+
+    Returns
+    -------
+    casadi.Function
+        One argument and one result per field, in the order given.
+
+    Raises
+    ------
+    RuntimeError
+        If an output's size differs from its fields' total.
     """
     syms: list[ca.SX] = []
     names: list[str] = []

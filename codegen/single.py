@@ -109,6 +109,22 @@ def render_float(params: Params) -> dict[str, bytes]:
 
     :func:`codegen.generate.render_controller` with ``real = "float"`` (the same templates,
     checks and banners as generated/), post-processed by :func:`to_float_source`.
+
+    Parameters
+    ----------
+    params : Params
+        As for :func:`codegen.generate.render`: the values baked into every float target.
+
+    Returns
+    -------
+    dict of str to bytes
+        File name -> contents: ``P.h``, ``P.c`` and ``P_kernel.inc`` of each target.
+
+    Raises
+    ------
+    ValueError
+        If a literal is a nonzero value below the smallest normal float, or from
+        :func:`codegen.generate.render_controller`.
     """
     digest, source = gen.params_digest(params), gen.source_name(params)
     files: dict[str, bytes] = {}
@@ -178,7 +194,27 @@ def emit(params: Params | None = None, out: Path = FLOAT_DIR, cc: str | None = N
 
 
 def compile_check(src: Path, cc: str, flags: Sequence[str] = FLOAT_FLAGS) -> list[str]:
-    """Compile every translation unit of ``src`` with ``flags`` (syntax + warnings only); the commands run."""
+    """Compile every translation unit of ``src`` with ``flags`` (syntax + warnings only); the commands run.
+
+    Parameters
+    ----------
+    src : Path
+        Directory of the float sources (``P.c`` of each target and what it includes).
+    cc : str
+        Host C compiler.
+    flags : sequence of str, optional
+        Compiler flags; default ``FLOAT_FLAGS``.
+
+    Returns
+    -------
+    list of str
+        The commands run, one string per translation unit.
+
+    Raises
+    ------
+    RuntimeError
+        If a compilation fails (``codegen.build.run``).
+    """
     cmds = []
     for t in gen.TARGETS:
         cmd = [cc, *flags, f"-I{src}", "-fsyntax-only", str(src / f"{t.prefix}.c")]
@@ -193,6 +229,25 @@ def controller(kind: str = "proposed", *, params: Params | None = None, fb: Floa
 
     Inputs are rounded to float at the call (as a float target would receive them), outputs
     widened back to Python floats.
+
+    Parameters
+    ----------
+    kind : str, optional
+        "proposed" (paper eqs. (4), (14), (15)) or "ism" (reference [18]).
+    params : Params, optional
+        Parameter set (default: design/actuator.toml).
+    fb : FloatBuild, optional
+        An existing float build; default: :func:`emit` (builds it if stale).
+
+    Returns
+    -------
+    codegen.capi.CController
+        The controller, ``real = "float"``.
+
+    Raises
+    ------
+    ValueError
+        If the library was generated for other parameters (digest mismatch).
     """
     params = params if params is not None else params_mod.load()
     fb = fb or emit(params)
@@ -200,6 +255,18 @@ def controller(kind: str = "proposed", *, params: Params | None = None, fb: Floa
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m codegen.single``: write and compile the float build.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments after the program name (default ``sys.argv[1:]``): only ``--out DIR``.
+
+    Returns
+    -------
+    int
+        Exit code 0 (a failed compilation raises RuntimeError).
+    """
     ap = Parser(prog="python -m codegen.single", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=FLOAT_DIR, help="output directory (default build/float)")
     a = ap.parse_args(argv)

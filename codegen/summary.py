@@ -12,7 +12,18 @@ if TYPE_CHECKING:
 
 
 def baked_parameters(params: Params) -> tuple[tuple[str, str, str], ...]:
-    """The parameter values the controllers depend on, as (name, repr, unit)."""
+    """The parameter values the controllers depend on, as (name, repr, unit).
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters: the plant, domain, valve and controller sections and the flow fits.
+
+    Returns
+    -------
+    tuple of (str, str, str)
+        ("section.field", the value's repr, its unit from the schema, e.g. "s" or "kg/s per bar^i").
+    """
     out: list[tuple[str, str, str]] = []
     for section in ("plant", "domain", "valve", "controller"):
         obj = getattr(params, section)
@@ -32,7 +43,18 @@ def _fmt_value(v: Any) -> str:
 
 
 def summary_text(g: Generated) -> str:
-    """The human summary: files, op counts, sizes, baked parameters."""
+    """The human summary: files, op counts, sizes, baked parameters.
+
+    Parameters
+    ----------
+    g : Generated
+        The rendered tree and its figures (:func:`codegen.generate.render`).
+
+    Returns
+    -------
+    str
+        The text of generated/SUMMARY.txt after its banner, newline-terminated.
+    """
     out = [f"CasADi {g.casadi_version}; parameters {g.params_source} (digest {g.params_digest})", "", "files:"]
     for name, data in sorted(g.files.items()):
         if name != "SUMMARY.txt":

@@ -78,11 +78,36 @@ class Estimate:
     dw: ca.SX
 
     def vector(self) -> ca.SX:
+        """The estimate as one column, in the order of the estimator state.
+
+        Returns
+        -------
+        casadi.SX
+            [y, v, a, w, dw] (5 x 1) [m, m/s, m/s^2, m/s^3, m/s^4].
+        """
         return ca.vertcat(self.y, self.v, self.a, self.w, self.dw)
 
 
 def chain_matrices(Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact sample-and-hold discretisation of the chain [y, v, a, w, dw] with input j on a'."""
+    """Exact sample-and-hold discretisation of the chain [y, v, a, w, dw] with input j on a'.
+
+    Parameters
+    ----------
+    Ts : float
+        Sample period [s].
+
+    Returns
+    -------
+    Ad : numpy.ndarray
+        State transition matrix expm(A Ts) (5 x 5) of the integrator chain (entries Ts^k / k!).
+    Bd : numpy.ndarray
+        Input matrix (5 x 1) of the jerk j [m/s^3] held over the sample (zero-order hold).
+
+    References
+    ----------
+    .. [1] C. F. Van Loan, "Computing integrals involving the matrix exponential",
+       IEEE TAC 23(3), 1978 (the augmented-matrix exponential).
+    """
     n = N_STATE
     Ac = np.diag(np.ones(n - 1), k=1)
     Bc = np.zeros((n, 1))
@@ -98,6 +123,31 @@ def eso_gain(est: Estimator, Ts: float) -> np.ndarray:
     and q_w (on w''); measurement noise variance sigma_y^2 + q_y^2 / 12. The Riccati equation
     is solved in the scaled coordinates x_i Ts^i / sqrt(R), where its entries are O(1): in SI
     units they span 30 decades and the solver loses its accuracy.
+
+    Parameters
+    ----------
+    est : Estimator
+        The estimator's settings (``[estimator]``): q_j [(m/s^3)^2/Hz], q_w [(m/s^5)^2/Hz],
+        sigma_y [m] and q_y [m] are read.
+    Ts : float
+        Sample period [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        The gain K (5,) on the innovation y - y_hat [m], one entry per state
+        [1, 1/s, 1/s^2, 1/s^3, 1/s^4].
+
+    Raises
+    ------
+    ValueError
+        If the measurement noise variance sigma_y^2 + q_y^2 / 12 is not positive.
+
+    References
+    ----------
+    .. [1] C. F. Van Loan, "Computing integrals involving the matrix exponential",
+       IEEE TAC 23(3), 1978.
+    .. [2] J. Han, "From PID to active disturbance rejection control", IEEE TIE 56(3), 2009 (ESO).
     """
     n = N_STATE
     Ad, _ = chain_matrices(Ts)
@@ -126,7 +176,25 @@ def eso_gain(est: Estimator, Ts: float) -> np.ndarray:
 
 
 def eso_poles(est: Estimator, Ts: float) -> np.ndarray:
-    """Poles of the ESO's error dynamics as continuous-time equivalents log(z)/Ts [1/s]."""
+    """Poles of the ESO's error dynamics as continuous-time equivalents log(z)/Ts [1/s].
+
+    Parameters
+    ----------
+    est : Estimator
+        The estimator's settings (``[estimator]``), as for :func:`eso_gain`.
+    Ts : float
+        Sample period [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        The 5 poles log(z_i) / Ts [1/s] (complex), z_i the eigenvalues of (I - K C) A_d.
+
+    Raises
+    ------
+    ValueError
+        If the position noise model is empty (from :func:`eso_gain`).
+    """
     n = N_STATE
     Ad, _ = chain_matrices(Ts)
     K = eso_gain(est, Ts).reshape(n, 1)
@@ -137,7 +205,21 @@ def eso_poles(est: Estimator, Ts: float) -> np.ndarray:
 
 
 def initial(kind: str, y: ca.SX) -> ca.SX:
-    """Estimator block at init: position from the first sample, at rest, no disturbance."""
+    """Estimator block at init: position from the first sample, at rest, no disturbance.
+
+    Parameters
+    ----------
+    kind : str
+        "measured", "levant" or "eso" (the same block for each: the caller overrides v, a
+        when they are measured).
+    y : casadi.SX
+        First measured position [m].
+
+    Returns
+    -------
+    casadi.SX
+        The prior [y, 0, 0, 0, 0] (5 x 1) [m, m/s, m/s^2, m/s^3, m/s^4].
+    """
     return ca.vertcat(y, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -166,6 +248,11 @@ def correct(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, v_meas: c
     -------
     Estimate
         The estimate at the sample.
+
+    Raises
+    ------
+    ValueError
+        If ``kind`` is not one of :data:`KINDS`.
     """
     if kind == "measured":
         return Estimate(y=y, v=v_meas, a=a_meas, w=ca.SX(0), dw=ca.SX(0))
@@ -195,6 +282,44 @@ def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Esti
 
     solved by Sherman-Morrison; 1 - c^T B_d >= 1 because the spring and the damping terms
     have c_v, c_a <= 0 (the y term, through the volumes, is O(1e-4) at 1 ms).
+
+    Parameters
+    ----------
+    kind : str
+        "measured", "levant" or "eso".
+    est : Estimator
+        The estimator's settings (``[estimator]``); "levant" reads L [m/s^3].
+    Ts : float
+        Sample period [s].
+    xe : casadi.SX
+        The prior of this sample [y, v, a, w, dw] [m, m/s, m/s^2, m/s^3, m/s^4].
+    y : casadi.SX
+        Measured position [m] (the differentiator's input; "levant" only).
+    e : Estimate
+        The estimate at this sample (:func:`correct`).
+    jerk : casadi.SX
+        Known part of the jerk j = Psi + Phi u at the estimate [m/s^3] ("eso" only).
+    jerk_grad : casadi.SX, optional
+        Sensitivity of ``jerk`` to the estimated y, v, a (1 x 3) [1/s^3, 1/s^2, 1/s];
+        None: held explicitly over the sample ("eso" only).
+
+    Returns
+    -------
+    casadi.SX
+        The prior for the next sample [y, v, a, w, dw] (5 x 1) [m, m/s, m/s^2, m/s^3, m/s^4]
+        (w, dw are 0 except for the ESO).
+
+    Raises
+    ------
+    ValueError
+        If ``kind`` is not one of :data:`KINDS`.
+
+    References
+    ----------
+    .. [1] A. Levant, M. Livne, "Globally convergent differentiators with variable gains",
+       Int. J. Control 91(9), 2018 ("levant").
+    .. [2] ../shared/spec/model-and-control.md, section 8 (the order-2 differentiator and its
+       gains lambda = (2, 2.12, 1.1)).
     """
     if kind == "measured":
         return ca.vertcat(e.y, e.v, e.a, 0.0, 0.0)

@@ -16,6 +16,23 @@ W is the upper-right block of :math:`\\exp(H t_F)`, :math:`H = [[A_c, B B^T], [0
 sampled design (:func:`plan_gain`), which meets x_s = 0 exactly at sample N under the
 zero-order hold and is written in delta(t_F), so that only stable matrices are raised to
 powers.
+
+The functions below share their arguments' meaning (their ``Parameters`` sections point here):
+
+- ``c``: a :class:`Chain` from :func:`chain`, the integrator chain and its Riccati solution;
+- ``t_F``: the predefined convergence time [s]; a function that checks it raises ValueError
+  unless it is finite and positive;
+- ``Ts``: the sample period [s] of the sampled design;
+- ``xs0``: x_s(0) = [sigma, sigma', sigma''] (r,) [m, m/s, m/s^2].
+
+delta(0), which several of them return, has r entries; B^T delta (its last) is in m/s^3.
+
+References
+----------
+.. [1] The paper, eq. (14); ../shared/spec/model-and-control.md, section 5 (continuous
+   design) and section 7 (sampled design).
+.. [2] C. F. Van Loan, "Computing integrals involving the matrix exponential",
+   IEEE TAC 23(3), 1978.
 """
 
 from __future__ import annotations
@@ -48,11 +65,35 @@ class Chain:
 
     @property
     def r(self) -> int:
+        """Length r of the chain (the relative degree, 3 for the actuator)."""
         return int(self.A.shape[0])
 
 
 def chain(r: int, Q: np.ndarray | None = None) -> Chain:
-    """Integrator chain of length r and the CARE solution for weight Q (R = 1)."""
+    """Integrator chain of length r and the CARE solution for weight Q (R = 1).
+
+    Parameters
+    ----------
+    r : int
+        Length of the chain (the relative degree, 3 for the actuator, eq. (3)), r >= 1.
+    Q : numpy.ndarray, optional
+        Riccati state weight (r x r), symmetric positive definite; default the identity
+        (the paper's Q = I).
+
+    Returns
+    -------
+    Chain
+        A, B of eq. (6) (r x r, r x 1), Q, the CARE solution M and A_c = A - B B^T M.
+
+    Raises
+    ------
+    ValueError
+        If r < 1, or Q is not a symmetric positive definite r x r matrix.
+
+    References
+    ----------
+    .. [1] The paper, eq. (14); ../shared/spec/model-and-control.md, section 5.
+    """
     if r < 1:
         raise ValueError(f"r = {r}: allowed range is r >= 1")
     A = np.eye(r, k=1)
@@ -72,7 +113,18 @@ def _check_tf(t_F: float) -> None:
 
 
 def van_loan(c: Chain) -> np.ndarray:
-    """The 2r x 2r matrix H whose exponential holds e^{A_c t} and W(t)."""
+    """The 2r x 2r matrix H whose exponential holds e^{A_c t} and W(t).
+
+    Parameters
+    ----------
+    c : Chain
+        The chain (module docstring).
+
+    Returns
+    -------
+    numpy.ndarray
+        H = [[A_c, B B^T], [0, -A_c^T]] (2r x 2r), to be multiplied by a time t [s] (Van Loan [2]).
+    """
     r = c.r
     H = np.zeros((2 * r, 2 * r))
     H[:r, :r] = c.Ac
@@ -82,14 +134,48 @@ def van_loan(c: Chain) -> np.ndarray:
 
 
 def gramian(c: Chain, t_F: float) -> np.ndarray:
-    """W(t_F) of the module docstring."""
+    """W(t_F) of the module docstring.
+
+    Parameters
+    ----------
+    c, t_F : Chain, float
+        Chain and convergence time, as defined in the module docstring.
+
+    Returns
+    -------
+    numpy.ndarray
+        The Gramian W(t_F) (r x r), the upper-right block of expm(H t_F) (:func:`van_loan`).
+
+    Raises
+    ------
+    ValueError
+        For a bad t_F.
+    """
     _check_tf(t_F)
     E = sla.expm(van_loan(c) * t_F)
     return E[: c.r, c.r :]
 
 
 def delta0(c: Chain, t_F: float, xs0: np.ndarray) -> np.ndarray:
-    """delta(0) that steers x_s(0) to x_s(t_F) = 0 under the nominal law."""
+    """delta(0) that steers x_s(0) to x_s(t_F) = 0 under the nominal law.
+
+    Continuous design: delta(0) = -W(t_F)^{-1} expm(A_c t_F) x_s(0).
+
+    Parameters
+    ----------
+    c, t_F, xs0
+        The chain, the convergence time and the initial sliding state (see the module docstring).
+
+    Returns
+    -------
+    numpy.ndarray
+        delta(0) of the continuous design (section 5 of the spec).
+
+    Raises
+    ------
+    ValueError
+        If t_F is not finite and positive, or xs0 is not r finite numbers.
+    """
     _check_tf(t_F)
     xs0 = np.asarray(xs0, dtype=float).reshape(-1)
     if xs0.shape != (c.r,) or not np.all(np.isfinite(xs0)):
@@ -100,7 +186,23 @@ def delta0(c: Chain, t_F: float, xs0: np.ndarray) -> np.ndarray:
 
 
 def delta_transition(c: Chain, Ts: float) -> np.ndarray:
-    """Exact discrete update delta_{k+1} = expm(-A_c^T Ts) delta_k."""
+    """Exact discrete update delta_{k+1} = expm(-A_c^T Ts) delta_k.
+
+    Parameters
+    ----------
+    c, Ts : Chain, float
+        See the module docstring for both.
+
+    Returns
+    -------
+    numpy.ndarray
+        expm(-A_c^T Ts) (r x r), dimensionless (unstable: delta grows).
+
+    Raises
+    ------
+    ValueError
+        If Ts is not finite and positive.
+    """
     if not np.isfinite(Ts) or Ts <= 0:
         raise ValueError(f"Ts = {Ts!r} s: allowed range is Ts > 0")
     return sla.expm(-c.Ac.T * Ts)
@@ -111,6 +213,20 @@ def sampled_loop(c: Chain, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
     x_{k+1} = A_cl x_k + G delta_k with A_cl = A_d - B_d B^T M, G = B_d B^T, and
     delta_{k+1} = S^{-1} delta_k, S = expm(A_c^T Ts) (stable; delta itself grows).
+
+    Parameters
+    ----------
+    c, Ts
+        Chain and sample period (module docstring); the hold is a ZOH over Ts.
+
+    Returns
+    -------
+    A_cl : numpy.ndarray
+        Sampled closed-loop matrix A_d - B_d B^T M (r x r).
+    G : numpy.ndarray
+        Input matrix of delta, B_d B^T (r x r).
+    S : numpy.ndarray
+        expm(A_c^T Ts) (r x r).
     """
     r = c.r
     Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, r + 1))]]) * Ts)
@@ -132,6 +248,21 @@ def plan_gain(c: Chain, t_F: float, Ts: float) -> np.ndarray:
     in delta(0) directly (the Gramian of the unstable delta) it loses e^{2 |lambda| t_F}, which
     for poles near 10 1/s and t_F = 3 s is the whole double mantissa. The terms are built by
     binary powering (:func:`plan_terms`), as the embedded init does.
+
+    Parameters
+    ----------
+    c, t_F, Ts : Chain, float, float
+        The module docstring defines them; N = :func:`horizon_samples` (t_F, Ts).
+
+    Returns
+    -------
+    numpy.ndarray
+        K (r x r), delta(0) = K x_s(0).
+
+    Raises
+    ------
+    ValueError
+        From the check of t_F.
     """
     _check_tf(t_F)
     Acl, G, S = sampled_loop(c, Ts)
@@ -140,7 +271,24 @@ def plan_gain(c: Chain, t_F: float, Ts: float) -> np.ndarray:
 
 
 def plan_terms(Acl: np.ndarray, G: np.ndarray, S: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A_cl^N, S^N, G_N) by binary powering: G_{n1 + n2} = G_{n1} + A_cl^{n1} G_{n2} S^{n1}."""
+    """(A_cl^N, S^N, G_N) by binary powering: G_{n1 + n2} = G_{n1} + A_cl^{n1} G_{n2} S^{n1}.
+
+    Parameters
+    ----------
+    Acl, G, S : numpy.ndarray
+        The sampled loop of :func:`sampled_loop` (r x r each).
+    N : int
+        Horizon [samples], N >= 0.
+
+    Returns
+    -------
+    AN : numpy.ndarray
+        A_cl^N (r x r).
+    SN : numpy.ndarray
+        S^N (r x r).
+    GN : numpy.ndarray
+        G_N = sum_{m=1}^{N} A_cl^{m-1} G S^m (r x r).
+    """
     r = Acl.shape[0]
     A_pow, S_pow, G_pow = Acl, S, G @ S
     A_acc, S_acc, G_acc = np.eye(r), np.eye(r), np.zeros((r, r))
@@ -156,13 +304,42 @@ def plan_terms(Acl: np.ndarray, G: np.ndarray, S: np.ndarray, N: int) -> tuple[n
 
 
 def delta0_sampled(c: Chain, t_F: float, xs0: np.ndarray, Ts: float) -> np.ndarray:
-    """delta(0) that steers the sampled (ZOH, Ts) loop to x_s = 0 at sample N = round(t_F / Ts)."""
+    """delta(0) that steers the sampled (ZOH, Ts) loop to x_s = 0 at sample N = round(t_F / Ts).
+
+    Parameters
+    ----------
+    c, t_F, xs0, Ts
+        Meaning and units in the module docstring (as for :func:`plan_gain`, plus ``xs0``).
+
+    Returns
+    -------
+    numpy.ndarray
+        delta(0) = :func:`plan_gain` x_s(0) (units in the module docstring).
+
+    Raises
+    ------
+    ValueError
+        If t_F is out of range (see :func:`plan_gain`).
+    """
     xs0 = np.asarray(xs0, dtype=float).reshape(-1)
     return plan_gain(c, t_F, Ts) @ xs0
 
 
 def horizon_bits(t_F_max: float, Ts: float) -> int:
-    """Bits of the largest horizon N the embedded init must represent."""
+    """Bits of the largest horizon N the embedded init must represent.
+
+    Parameters
+    ----------
+    t_F_max : float
+        Largest predefined convergence time the init accepts [s].
+    Ts : float
+        Sample period [s].
+
+    Returns
+    -------
+    int
+        Bit length of N = :func:`horizon_samples` (t_F_max, Ts), at least 1.
+    """
     return max(1, int(horizon_samples(t_F_max, Ts)).bit_length())
 
 
@@ -181,7 +358,20 @@ def _expm_sx(H: np.ndarray, t: ca.SX) -> ca.SX:
 
 
 def horizon_samples(t_F: float | ca.SX, Ts: float) -> float | ca.SX:
-    """Samples of the plan N = max(1, round(t_F / Ts)): the sampled loop reaches x_s = 0 at sample N."""
+    """Samples of the plan N = max(1, round(t_F / Ts)): the sampled loop reaches x_s = 0 at sample N.
+
+    Parameters
+    ----------
+    t_F : float or casadi.SX
+        Predefined convergence time [s].
+    Ts : float
+        Sample period [s].
+
+    Returns
+    -------
+    float or casadi.SX
+        N [samples], integer-valued (a CasADi expression when t_F is one).
+    """
     if isinstance(t_F, ca.SX):
         return ca.fmax(1.0, ca.floor(t_F / Ts + 0.5))
     return float(max(1, int(np.floor(t_F / Ts + 0.5))))
@@ -196,6 +386,22 @@ def delta0_sx(c: Chain, t_F: ca.SX, xs0: ca.SX, Ts: float | None = None, t_F_max
     branches but if_else, ``horizon_bits(t_F_max, Ts)`` stages), with
     G_{n1 + n2} = G_{n1} + A_cl^{n1} G_{n2} S^{n1}. A 3x3 solve by CasADi's symbolic QR,
     heap-free in C.
+
+    Parameters
+    ----------
+    c : Chain
+        As in the module docstring.
+    t_F, xs0 : casadi.SX
+        Symbolic convergence time [s] and x_s(0) (module docstring).
+    Ts : float, optional
+        Sample period [s]; None for the continuous design.
+    t_F_max : float, optional
+        Largest t_F the expression must cover [s] (sizes the binary powering); default 10 s.
+
+    Returns
+    -------
+    casadi.SX
+        delta(0) (r x 1), of the design chosen by ``Ts`` (units in the module docstring).
     """
     r = c.r
     if Ts is None:

@@ -64,7 +64,18 @@ class GainCheck:
         return self.k1_ok and self.k2_ok
 
     def message(self) -> str:
-        """One line naming the gains, rho [m/s^4] and which part of eq. (13) holds or fails."""
+        """One line naming the gains, rho [m/s^4] and which part of eq. (13) holds or fails.
+
+        Returns
+        -------
+        str
+            E.g. "super-twisting gains k1 = 700, k2 = 1000 against rho = 1100 m/s^4: k2 > rho FAILS; ...",
+            with k1 in (m/s^3)/(m/s^2)^(1/2) and k2 in m/s^4.
+
+        References
+        ----------
+        .. [1] The paper, eq. (13); ../shared/spec/model-and-control.md, section 6.
+        """
         return (f"super-twisting gains k1 = {self.k1:g}, k2 = {self.k2:g} against rho = {self.rho:g} m/s^4: "
                 f"k2 > rho {'holds' if self.k2_ok else 'FAILS'}; k1 > 1.4 sqrt(k2 + rho) = {self.k1_required:.4g} "
                 f"{'holds' if self.k1_ok else 'FAILS'}")

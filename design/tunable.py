@@ -48,7 +48,18 @@ class Tunable:
     doc: str
 
     def admits(self, v: float) -> bool:
-        """Whether value ``v`` lies in the allowed range (False for NaN and +/-Inf)."""
+        """Whether value ``v`` lies in the allowed range (False for NaN and +/-Inf).
+
+        Parameters
+        ----------
+        v : float
+            A candidate value, in the entry's ``unit``.
+
+        Returns
+        -------
+        bool
+            True if v is finite and in ``[lo, hi]`` (``(lo, hi]`` when ``lo_open``).
+        """
         if not math.isfinite(v):
             return False
         return (v > self.lo if self.lo_open else v >= self.lo) and v <= self.hi
@@ -171,12 +182,47 @@ def values(params: Params, kind: str) -> dict[str, np.ndarray]:
 
 
 def vector(params: Params, kind: str) -> np.ndarray:
-    """All values of :func:`values` concatenated in struct order (the step's ``par`` input)."""
+    """All values of :func:`values` concatenated in struct order (the step's ``par`` input).
+
+    Parameters
+    ----------
+    params, kind : Params, str
+        The parameters and the controller whose :func:`values` are concatenated.
+
+    Returns
+    -------
+    numpy.ndarray
+        The ``par`` vector (sum of the entries' sizes,), each entry in its own unit
+        (:func:`table`), matrices column-major.
+
+    Raises
+    ------
+    ValueError
+        If ``kind`` is unknown or a value is outside its entry's range.
+    """
     return np.concatenate([values(params, kind)[t.name] for t in table(params, kind)])
 
 
 def symbols(params: Params, kind: str) -> tuple[ca.SX, dict[str, ca.SX]]:
-    """A symbolic ``par`` vector and its named views (matrices reshaped, column-major)."""
+    """A symbolic ``par`` vector and its named views (matrices reshaped, column-major).
+
+    Parameters
+    ----------
+    params, kind : Params, str
+        As for :func:`table` (``kind`` "proposed" or "ism"); only the table's layout is used.
+
+    Returns
+    -------
+    par : casadi.SX
+        The symbolic ``par`` input (sum of the entries' sizes x 1).
+    named : dict of str to casadi.SX
+        Entry name -> its slice of ``par``; 9-element entries reshaped to 3 x 3.
+
+    Raises
+    ------
+    ValueError
+        If ``kind`` is not "proposed" or "ism".
+    """
     tab = table(params, kind)
     par = ca.SX.sym("par", sum(t.size for t in tab))
     named: dict[str, ca.SX] = {}

@@ -10,7 +10,7 @@
  * Usage, one controller instance per actuator (the caller owns all memory;
  * no heap, no globals written, re-entrant):
  *
- *     ism3_state st;          // caller-owned, persistent: 128 B of state, a pointer and a flag bytes
+ *     ism3_state st;          // caller-owned, persistent: ism3_x (128 B), a parameter pointer and a ready word
  *     ism3_output out;
  *     uint32_t s = ism3_init(&st, &ism3_params_default, ISM3_T_F_NOMINAL, &meas0, &ref0);  // once, at t = 0
  *     if (s & ISM3_STATUS_FAULT_MASK) { ... }   // bad first sample, parameters or pointer
@@ -44,12 +44,12 @@ extern "C" {
 #define ISM3_PARAMS_DIGEST "a8c25fbe312646ed"
 #define ISM3_REAL_BITS 64
 
-/* The real type of this build. The float build's entry points carry other names
- * (ism3_f32_init, ...: the float build), so objects of the two cannot be linked together by mistake. */
+/* The real type of this build. The float build exports other names (ism3_f32_init, ...): objects of the float and
+ * the double build cannot be linked together by mistake. */
 typedef double ism3_real;
 
 /* Status bits: return value of ism3_init / ism3_step / ism3_set_params and ism3_output.status.
- * Bits 0..14 come from design.control_law (the kernel), the ones above from this wrapper.
+ * Bits 0..14 come from design.signals (the kernel), the ones above from this wrapper.
  * FAULT: an input, a parameter or a pointer was bad, the output is the fallback 0 V;
  * INFO: the law ran, this is how. Every bit is in exactly one of the two masks. */
 #define ISM3_STATUS_SATURATED        UINT32_C(0x00001) /* |u_raw| > u_max: output clipped */
@@ -140,7 +140,7 @@ typedef struct {
     ism3_real guard_ref_jump;  /* m: guard limit (design.control_law.validate) */
 } ism3_params;
 
-/* Persistent per-instance data: 128 B of state, a pointer and a flag bytes. */
+/* Persistent per-instance data: ism3_x (128 B), a parameter pointer and a ready word. */
 typedef struct {
     ism3_x x;                  /* the controller's state */
     const ism3_params *par;    /* parameters in use, validated by init / set_params */

@@ -10,7 +10,7 @@
  * Usage, one controller instance per actuator (the caller owns all memory;
  * no heap, no globals written, re-entrant):
  *
- *     pt3sm_state st;          // caller-owned, persistent: 128 B of state, a pointer and a flag bytes
+ *     pt3sm_state st;          // caller-owned, persistent: pt3sm_x (128 B), a parameter pointer and a ready word
  *     pt3sm_output out;
  *     uint32_t s = pt3sm_init(&st, &pt3sm_params_default, PT3SM_T_F_NOMINAL, &meas0, &ref0);  // once, at t = 0
  *     if (s & PT3SM_STATUS_FAULT_MASK) { ... }   // bad first sample, parameters or pointer
@@ -44,12 +44,12 @@ extern "C" {
 #define PT3SM_PARAMS_DIGEST "a8c25fbe312646ed"
 #define PT3SM_REAL_BITS 64
 
-/* The real type of this build. The float build's entry points carry other names
- * (pt3sm_f32_init, ...: the float build), so objects of the two cannot be linked together by mistake. */
+/* The real type of this build. The float build exports other names (pt3sm_f32_init, ...): objects of the float and
+ * the double build cannot be linked together by mistake. */
 typedef double pt3sm_real;
 
 /* Status bits: return value of pt3sm_init / pt3sm_step / pt3sm_set_params and pt3sm_output.status.
- * Bits 0..14 come from design.control_law (the kernel), the ones above from this wrapper.
+ * Bits 0..14 come from design.signals (the kernel), the ones above from this wrapper.
  * FAULT: an input, a parameter or a pointer was bad, the output is the fallback 0 V;
  * INFO: the law ran, this is how. Every bit is in exactly one of the two masks. */
 #define PT3SM_STATUS_SATURATED        UINT32_C(0x00001) /* |u_raw| > u_max: output clipped */
@@ -153,7 +153,7 @@ typedef struct {
     pt3sm_real rec_y_contact;  /* m: recovery law (design.recovery) */
 } pt3sm_params;
 
-/* Persistent per-instance data: 128 B of state, a pointer and a flag bytes. */
+/* Persistent per-instance data: pt3sm_x (128 B), a parameter pointer and a ready word. */
 typedef struct {
     pt3sm_x x;                  /* the controller's state */
     const pt3sm_params *par;    /* parameters in use, validated by init / set_params */

@@ -207,6 +207,38 @@ def _run_fast(params, n: int, repeats: int, out: Path, sensors: str, info: dict)
     return info
 
 
+def _fast_child(root: Path, duration: float, repeats: int, out: Path) -> float:
+    """Median wall time [s] of the fast simulator's default of the code at ``root``, in a child process."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    cp = subprocess.run([sys.executable, "-m", "harness.bench_sim", "--one", "fast", "--duration", str(duration),
+                         "--repeats", str(repeats), "--out", str(out)], check=True, capture_output=True, text=True,
+                        cwd=root, env=env)
+    info = json.loads(cp.stdout.strip().splitlines()[-1])
+    if "variants" in info:  # this code's format: the first variant is the default
+        return float(next(iter(info["variants"].values()))["median_s"])
+    return float(info["median_s"])
+
+
+def baseline_rounds(rev: str, duration: float, repeats: int, rounds: int) -> list[tuple[float, float]]:
+    """(baseline, current) median wall times [s] of the fast simulator's default, ``rounds`` alternating rounds.
+
+    The baseline is commit ``rev`` checked out as a git worktree under build/baseline/ (its own build
+    cache), run with this venv; each round runs the baseline's child process, then this tree's.
+    """
+    root = Path(__file__).resolve().parents[1]
+    wt = root / "build" / "baseline" / rev
+    if not wt.exists():
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(wt), rev], check=True,
+                       capture_output=True, text=True)
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(rounds):
+            old = _fast_child(wt, duration, repeats, Path(tmp, "old.npy"))
+            new = _fast_child(root, duration, repeats, Path(tmp, "new.npy"))
+            out.append((old, new))
+    return out
+
+
 def substep_table(params, substeps: tuple[int, ...]) -> str:
     """The measured error per experiment and sub-step count, and the sub-steps the rule picks (text).
 
@@ -252,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulators to time (c-loop: ideal sensors only)")
     ap.add_argument("--substeps", type=int, nargs="*", default=[1, 2, 4],
                     help="RK4 sub-step counts of the accuracy table (none: skip it)")
+    ap.add_argument("--baseline", metavar="REV", default=None,
+                    help="also time the fast simulator of git revision REV against this one (alternating rounds)")
+    ap.add_argument("--baseline-rounds", type=int, default=5)
     ap.add_argument("--sensors", choices=("ideal", "bench"), default="ideal",
                     help="ideal: exact state (default); bench: [sensors] of the parameter file, seed 0")
     ap.add_argument("--one", choices=SIMULATORS, help=argparse.SUPPRESS)  # internal: run in a child process
@@ -321,6 +356,16 @@ def main(argv: list[str] | None = None) -> int:
           f"peak RSS: of the process running the simulator (includes building the CasADi Functions); "
           f"delta: growth during the timed runs; 1-min load average now {os.getloadavg()[0]:.2f} on "
           f"{os.cpu_count()} CPUs")
+    if args.baseline:
+        print(f"timing the fast simulator of {args.baseline} against this tree ...", file=sys.stderr, flush=True)
+        rows = baseline_rounds(args.baseline, args.duration, args.fast_repeats, args.baseline_rounds)
+        print(f"\nfast simulator, default sub-steps, {args.baseline} against this tree ({args.baseline_rounds} "
+              f"alternating rounds of {args.fast_repeats} runs, {args.duration:g} s simulated, ideal sensors):")
+        for i, (old, new) in enumerate(rows):
+            print(f"  round {i + 1}: {args.baseline} {old * 1e3:.2f} ms ({args.duration / old:.0f}x real time), "
+                  f"this tree {new * 1e3:.2f} ms ({args.duration / new:.0f}x): {old / new:.2f}x")
+        olds, news = (float(np.median([r[j] for r in rows])) for j in (0, 1))
+        print(f"  medians: {olds * 1e3:.2f} ms against {news * 1e3:.2f} ms: throughput {olds / news:.2f}x")
     if args.substeps:  # why after the timings: this process grows, and its children would inherit its peak RSS
         from design.params import load
 

@@ -30,12 +30,16 @@ def p() -> Params:
 
 def test_report_sections_and_html(tmp_path: Path, p: Params) -> None:
     text = report.render(p, with_sil=False)
-    for heading in ("## Generated functions", "## Parameters baked in", "## Relative-degree certificate",
+    for heading in ("## Generated functions", "## Parameter values", "## Relative-degree certificate",
                     SIL_HEADING, "## Benchmarks", "## Figures and other reports"):
         assert heading in text
     g = generate.render(p)
     for c in g.controllers:  # op counts are the generator's own figures, not retyped
-        assert f"`{c.target.prefix}_step` | `{c.step.name}` | {c.step.n_instructions} |" in text
+        P = c.target.prefix
+        assert f"`{P}_step` | `{c.verdict.name}` | {c.verdict.n_instructions} |" in text
+        assert f"`{P}_step` | `{c.plan.name}` (normal path) | {c.plan.n_instructions} |" in text
+        assert f"`{P}_step` | `{c.step.name}` (rare paths) | {c.step.n_instructions} |" in text
+        assert f"| `{P}_step` total | | {c.ops_normal} normal / {c.ops_full} rare |" in text
     assert "relative degree r = 3" in text
     assert "_Skipped (--no-sil)._" in sil_section(text)
     md, html = report.write(text, tmp_path / "r.md")

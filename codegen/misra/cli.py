@@ -15,6 +15,23 @@ DESCRIPTION = "MISRA C:2012 check with cppcheck's MISRA addon: ``python -m codeg
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m codegen.misra``: check every prefix's wrapper (and kernel), write the report.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The options ``--wrapper-only``, ``--src DIR``, ``--out PATH``; by default those of the
+        command line.
+
+    Returns
+    -------
+    int
+        Exit code: 0 when the report is written, 1 when cppcheck or its MISRA addon is missing.
+
+    References
+    ----------
+    .. [1] MISRA C:2012, *Guidelines for the use of the C language in critical systems*, MISRA, 2013.
+    """
     ap = Parser(prog="python -m codegen.misra", description=DESCRIPTION)
     ap.add_argument("--wrapper-only", action="store_true", help="skip the slow check of the generated kernel")
     ap.add_argument("--src", type=Path, default=GENERATED, help="directory of the generated sources")

@@ -90,5 +90,16 @@ def parse_xml(text: str) -> list[Finding]:
 
 
 def counts(findings: Iterable[Finding]) -> Counter[str]:
-    """Findings per rule (:attr:`Finding.rule`)."""
+    """Findings per rule (:attr:`Finding.rule`).
+
+    Parameters
+    ----------
+    findings : iterable of Finding
+        The findings to count.
+
+    Returns
+    -------
+    collections.Counter of str
+        Rule (e.g. "12.3", or a cppcheck id) -> number of findings.
+    """
     return Counter(f.rule for f in findings)

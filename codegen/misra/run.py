@@ -23,7 +23,13 @@ BASE_ARGS = ("--addon=misra", "--std=c99", "--language=c", "--max-configs=1", "-
 
 
 def available() -> bool:
-    """True when cppcheck and its MISRA addon are installed."""
+    """True when cppcheck and its MISRA addon are installed.
+
+    Returns
+    -------
+    bool
+        Whether ``cppcheck`` is on PATH and ``cppcheck --addon=misra --version`` succeeds.
+    """
     if not shutil.which(CPPCHECK):
         return False
     proc = subprocess.run([CPPCHECK, "--addon=misra", "--version"], capture_output=True, text=True)
@@ -31,12 +37,49 @@ def available() -> bool:
 
 
 def cppcheck_version() -> str:
-    """cppcheck's ``--version`` line (e.g. ``Cppcheck 2.10``); part of the cache key and the report."""
+    """cppcheck's ``--version`` line (e.g. ``Cppcheck 2.10``); part of the cache key and the report.
+
+    Returns
+    -------
+    str
+        The line, stripped.
+
+    Raises
+    ------
+    subprocess.CalledProcessError
+        If ``cppcheck --version`` fails.
+    """
     return subprocess.run([CPPCHECK, "--version"], capture_output=True, text=True, check=True).stdout.strip()
 
 
 def run_cppcheck(unit: Path, include: Path, cache: Path | None = CACHE) -> list[Finding]:
-    """cppcheck + MISRA addon on one translation unit; cached by sources and command."""
+    """cppcheck + MISRA addon on one translation unit; cached by sources and command.
+
+    Parameters
+    ----------
+    unit : Path
+        The translation unit (``P.c``).
+    include : Path
+        Include directory; its .c, .h and .inc files are part of the cache key.
+    cache : Path or None, optional
+        Directory of cached XML reports (default build/misra/); None: always run.
+
+    Returns
+    -------
+    list of Finding
+        The findings (:func:`codegen.misra.parse.parse_xml`).
+
+    Raises
+    ------
+    RuntimeError
+        If cppcheck exits with a nonzero code.
+    ValueError
+        If its output is not a cppcheck version-2 XML report.
+
+    References
+    ----------
+    .. [1] MISRA C:2012, *Guidelines for the use of the C language in critical systems*, MISRA, 2013.
+    """
     cmd = [CPPCHECK, *BASE_ARGS, f"-I{include}", str(unit)]
     key = hashlib.sha256(cppcheck_version().encode() + " ".join(BASE_ARGS).encode())
     for p in sorted(include.iterdir()):
@@ -90,7 +133,25 @@ def kernel_stub(kernel: str, k: str) -> str:
 
 
 def check_wrapper(prefix: str, src: Path = GENERATED) -> list[Finding]:
-    """Findings in ``P.c``/``P.h`` with the kernel replaced by its prototypes."""
+    """Findings in ``P.c``/``P.h`` with the kernel replaced by its prototypes.
+
+    Parameters
+    ----------
+    prefix : str
+        The controller's C prefix, e.g. "pt3sm".
+    src : Path, optional
+        Directory of the generated sources (default generated/).
+
+    Returns
+    -------
+    list of Finding
+        The findings located in ``P.c`` or ``P.h`` (not cached).
+
+    Raises
+    ------
+    RuntimeError
+        If cppcheck fails or the kernel's entry points are not found.
+    """
     with tempfile.TemporaryDirectory(prefix="misra-wrapper-") as tmp_s:
         tmp = Path(tmp_s)
         for name in (f"{prefix}.c", f"{prefix}.h"):
@@ -106,6 +167,21 @@ def check_generated(prefix: str, src: Path = GENERATED) -> list[Finding]:
 
     Run on a private copy: the addon writes dump files next to the sources, and two runs
     in one directory share them.
+
+    Parameters
+    ----------
+    prefix, src : str, Path
+        Which controller, and where its sources are: as for :func:`check_wrapper`.
+
+    Returns
+    -------
+    list of Finding
+        The findings located in ``P_kernel.inc``.
+
+    Raises
+    ------
+    RuntimeError
+        If cppcheck fails.
     """
     with tempfile.TemporaryDirectory(prefix="misra-generated-") as tmp_s:
         tmp = Path(tmp_s)

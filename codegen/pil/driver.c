@@ -202,28 +202,19 @@ static char *put_state(char *p)
     return p;
 }
 
-static int read_full(int fd, char *buf, int n)
-{
-    int got = 0;
-    while (got < n) {
-        int k = (int)read(fd, buf + got, (size_t)(n - got));
-        if (k <= 0) {
-            return -1;
-        }
-        got += k;
-    }
-    return 0;
-}
+enum direction { FROM_FILE, TO_FILE };
 
-static int write_full(int fd, const char *buf, int n)
+/* Reads or writes all n bytes of buf, resuming short transfers: 0, or -1 at end of file or on an error. */
+static int transfer(int fd, char *buf, int n, enum direction dir)
 {
-    int put = 0;
-    while (put < n) {
-        int k = (int)write(fd, buf + put, (size_t)(n - put));
+    int done = 0;
+    while (done < n) {
+        size_t left = (size_t)(n - done);
+        int k = dir == FROM_FILE ? (int)read(fd, buf + done, left) : (int)write(fd, buf + done, left);
         if (k <= 0) {
             return -1;
         }
-        put += k;
+        done += k;
     }
     return 0;
 }
@@ -266,7 +257,7 @@ int main(void)
         int ok = 1;
         int i;
 
-        if (read_full(fin, in, IN_LEN) != 0) {
+        if (transfer(fin, in, IN_LEN, FROM_FILE) != 0) {
             return 5; /* end of input without a Q record */
         }
         n = (uint32_t)parse_hex(in + 2, 8, &ok);
@@ -324,7 +315,7 @@ int main(void)
             p = put_hex(p, calibrate(n), 8);
         } else if (in[0] == 'Q') {
             *p++ = '\n';
-            (void)write_full(fout, out, (int)(p - out));
+            (void)transfer(fout, out, (int)(p - out), TO_FILE);
             (void)close(fout);
             (void)close(fin);
             return 0;
@@ -332,7 +323,7 @@ int main(void)
             return 7;
         }
         *p++ = '\n';
-        if (write_full(fout, out, (int)(p - out)) != 0) {
+        if (transfer(fout, out, (int)(p - out), TO_FILE) != 0) {
             return 8;
         }
     }

@@ -162,16 +162,12 @@ class TargetController:
         return Output(self.image.precision).values(bits)
 
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
-        """Initialise from the first sample (the library's default parameters).
+        """Initialise from the first sample (the library's default parameters), as ``CController.init``.
 
         Parameters
         ----------
-        t_F : float
-            Predefined convergence time [s].
-        meas : numpy.ndarray
-            meas[5] (Pa, Pa, m/s, m, m/s^2).
-        ref : numpy.ndarray
-            ref[4] (m, m/s, m/s^2, m/s^3).
+        t_F, meas, ref : float, numpy.ndarray, numpy.ndarray
+            As in :func:`init_record` (its units: t_F [s], meas[5], ref[4]).
 
         Returns
         -------
@@ -183,21 +179,19 @@ class TargetController:
         return int(f[2], 16)
 
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
-        """One sample on the target.
+        """One sample on the target, as ``CController.step``.
 
         Parameters
         ----------
-        meas : numpy.ndarray
-            meas[5] (Pa, Pa, m/s, m, m/s^2).
-        ref : numpy.ndarray
-            ref[4] (m, m/s, m/s^2, m/s^3).
+        meas, ref : numpy.ndarray
+            As in :func:`step_record` (meas[5], ref[4], units there).
 
         Returns
         -------
         u : float
             Valve voltage [V].
         diag : numpy.ndarray
-            The diagnostics in DIAG_NAMES order (their units), status word last.
+            The diagnostics in DIAG_NAMES order (their units), status word (as float) last.
         """
         f = self._exchange(step_record(np.asarray(meas, float), np.asarray(ref, float), self.image.precision))
         self.ticks.append(int(f[1], 16))

@@ -1,18 +1,20 @@
-"""docs/pil_report.md and the summary ``make pil`` prints."""
+"""docs/pil_report.md and the summary ``make pil`` prints: each function reads the campaign, a
+:class:`~harness.pil.campaign.Results`, and returns lines (Markdown but for :func:`summary_lines`)."""
 
 from __future__ import annotations
 
-import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from codegen import target
+from codegen import build, target
 from codegen.pil.common import CLOCK_HZ, HOST_CC, MACHINE, OFF_NOMINAL, PRECISIONS, QEMU, STATUS_NAMES, status_names
 from codegen.pil.images import _controller_flags
 from codegen.pil.qemu import qemu_command
 from design import control_law
 from harness.pil.campaign import Results
+from harness.pil.counts import Counts
 from harness.pil.experiment import Trajectory
 
 # The previous API (one kernel per step, the CasADi work area in the state), from the committed
@@ -49,33 +51,26 @@ def _init_lines(res: Results) -> list[str]:
             "enabled, not inside it."]
 
 
-def count_rows(res: Results) -> list[str]:
-    """Markdown rows of the instruction counts, normal and worst path per precision.
-
-    Parameters
-    ----------
-    res : Results
-        The campaign.
-
-    Returns
-    -------
-    list of str
-        Instructions, and time estimates [us] at CLOCK_HZ.
-    """
-    rows = ["| build | normal path: median / max [insns] | worst path [insns] (status) | init [insns] "
-            "| ESTIMATE at 168 MHz, CPI 1: normal median / worst |",
-            "|---|---:|---:|---:|---:|"]
+def _by_precision(res: Results) -> Iterator[tuple[str, list[Counts], np.ndarray, np.integer, int]]:
+    """Per precision that has counts: (precision, its counts, their normal-path counts, the worst count, its status)."""
     for prec in PRECISIONS:
         cs = [c for c in res.counts if f" {prec} " in c.label]
         if not cs:
             continue
-        normal = np.concatenate([c.normal() for c in cs])
-        allx = np.concatenate([c.insns for c in cs])
-        alls = np.concatenate([c.status for c in cs])
+        allx, alls = np.concatenate([c.insns for c in cs]), np.concatenate([c.status for c in cs])
         k = int(np.argmax(allx))
+        yield prec, cs, np.concatenate([c.normal() for c in cs]), allx[k], int(alls[k])
+
+
+def count_rows(res: Results) -> list[str]:
+    """Markdown rows of the instruction counts, normal and worst path per precision, and time estimates [us]."""
+    rows = ["| build | normal path: median / max [insns] | worst path [insns] (status) | init [insns] "
+            "| ESTIMATE at 168 MHz, CPI 1: normal median / worst |",
+            "|---|---:|---:|---:|---:|"]
+    for prec, cs, normal, worst, status in _by_precision(res):
         med = float(np.median(normal))
-        rows.append(f"| pt3sm {prec} | {med:.0f} / {normal.max()} | {allx[k]} ({status_names(int(alls[k]))}) | "
-                    f"{cs[0].init_insns} | {_us(med)} / {_us(allx[k])} ({allx[k] / CLOCK_HZ * 1e3 * 100:.1f} % "
+        rows.append(f"| pt3sm {prec} | {med:.0f} / {normal.max()} | {worst} ({status_names(status)}) | "
+                    f"{cs[0].init_insns} | {_us(med)} / {_us(worst)} ({worst / CLOCK_HZ * 1e3 * 100:.1f} % "
                     f"of 1 ms) |")
     return rows
 
@@ -85,49 +80,22 @@ def _change(before: float, after: float) -> str:
 
 
 def comparison_rows(res: Results) -> list[str]:
-    """Markdown rows: the previous API's instruction counts (:data:`BEFORE`) against these.
-
-    Parameters
-    ----------
-    res : Results
-        The campaign.
-
-    Returns
-    -------
-    list of str
-        ``before -> after (change)`` of the normal-path median and max, the worst path and init
-        [instructions].
-    """
+    """Markdown rows ``before -> after (change)``: the previous API's (:data:`BEFORE`) normal-path median and max,
+    worst path and init against these [instructions]."""
     rows = ["| build | normal median before -> after [insns] | normal max [insns] | worst path [insns] "
             "| init [insns] |", "|---|---:|---:|---:|---:|"]
-    for prec in PRECISIONS:
-        cs = [c for c in res.counts if f" {prec} " in c.label]
-        if not cs or prec not in BEFORE:
+    for prec, cs, normal, worst, status in _by_precision(res):
+        if prec not in BEFORE:
             continue
         b = BEFORE[prec]
-        normal = np.concatenate([c.normal() for c in cs])
-        allx = np.concatenate([c.insns for c in cs])
-        alls = np.concatenate([c.status for c in cs])
-        k = int(np.argmax(allx))
         rows.append(f"| pt3sm {prec} | {_change(b[0], float(np.median(normal)))} | {_change(b[1], normal.max())} | "
-                    f"{_change(b[2], allx[k])} ({b[3]} -> {status_names(int(alls[k]))}) | "
+                    f"{_change(b[2], worst)} ({b[3]} -> {status_names(status)}) | "
                     f"{_change(b[4], cs[0].init_insns)} |")
     return rows
 
 
 def path_rows(res: Results) -> list[str]:
-    """Instruction counts by path (status class) on each trajectory.
-
-    Parameters
-    ----------
-    res : Results
-        The campaign.
-
-    Returns
-    -------
-    list of str
-        Markdown rows [instructions].
-    """
+    """Markdown rows of the instruction counts by path (status class) on each trajectory [instructions]."""
     rows = ["| build | path | samples | min | median | max |", "|---|---|---:|---:|---:|---:|"]
     classes = (("normal (no fallback/recovery/saturation bits)", lambda s: (s & OFF_NOMINAL) == 0),
                ("FALLBACK", lambda s: (s & control_law.STATUS_FALLBACK) != 0),
@@ -143,17 +111,7 @@ def path_rows(res: Results) -> list[str]:
 
 
 def summary_lines(res: Results) -> list[str]:
-    """The figures as plain lines (what ``make pil`` prints).
-
-    Parameters
-    ----------
-    res : Results
-        The campaign.
-
-    Returns
-    -------
-    list of str
-    """
+    """The figures as plain lines (what ``make pil`` prints)."""
     lines = ["Lockstep (target vs x86-64 host build, same input table):"]
     lines += [f"  {d.line()}" for d in res.lockstep]
     lines += [f"  {s}" for s in res.host_vs_sil]
@@ -180,20 +138,8 @@ def summary_lines(res: Results) -> list[str]:
 
 
 def report(res: Results) -> str:
-    """The docs/pil_report.md text.
-
-    Parameters
-    ----------
-    res : Results
-        The campaign.
-
-    Returns
-    -------
-    str
-        Markdown.
-    """
-    tool = lambda cmd: subprocess.run(cmd, capture_output=True, text=True).stdout.splitlines()[0]  # noqa: E731
-    qemu_v, arm_v, host_v = tool([QEMU, "--version"]), tool([target.ARM_CC, "--version"]), tool([HOST_CC, "--version"])
+    """The docs/pil_report.md text (Markdown)."""
+    qemu_v, arm_v, host_v = build.compiler_version(QEMU), target.toolchain_version(), build.compiler_version(HOST_CC)
     nom, flt = res.trajectories
     fast = [d for d in res.lockstep if "fast" in d.label]
     lines = [
