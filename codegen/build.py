@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import shutil
 import subprocess
 import tempfile
@@ -294,33 +293,3 @@ def expected_symbols() -> set[str]:
     set of str
     """
     return {f"{t.prefix}_{f}" for t in TARGETS for f in API_NAMES}
-
-
-def header_sizes(header: Path, prefix: str) -> dict[str, int]:
-    """The ``#define PREFIX_{NX,SZ_W,SZ_IW}`` values of a generated header.
-
-    Parameters
-    ----------
-    header : pathlib.Path
-        The generated header.
-    prefix : str
-        Target prefix (``"pt3sm"``, ``"ism3"``).
-
-    Returns
-    -------
-    dict of str to int
-        ``{"NX": ..., "SZ_W": ..., "SZ_IW": ...}``: the three defines' values (sizes, dimensionless).
-
-    Raises
-    ------
-    RuntimeError
-        When a define is missing (run ``make codegen``).
-    """
-    text = Path(header).read_text()
-    out = {}
-    for key in ("NX", "SZ_W", "SZ_IW"):
-        m = re.search(rf"^#define {prefix.upper()}_{key} (\d+)$", text, flags=re.M)
-        if m is None:
-            raise RuntimeError(f"{header}: no {prefix.upper()}_{key}; run `make codegen`")
-        out[key] = int(m.group(1))
-    return out

@@ -28,7 +28,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from design import estimator, guard, nominal, observer, recovery, tunable
+from design import estimator, guard, nominal, observer, plan, recovery, tunable
 from design.derived import actuator_terms
 from design.guard import Guard, measured_fields, model_point, validate  # noqa: F401  (re-exported)
 from design.params import Params
@@ -105,15 +105,15 @@ def _init(params: Params, kind: str) -> ca.Function:
            else estimator.initial(ep.kind, meas[3]))
     xs0 = ca.vertcat(xe0[0] - ref[0], xe0[1] - ref[1], xe0[2] - ref[2])
     # delta(0) of the sampled loop: the continuous design misses x_s(t_F) = 0 by O(Ts) under ZOH.
-    d0 = nominal.plan_sx(P["A_cl"], P["GS"], P["S"], nominal.horizon_samples(tF, cp.Ts),
-                         nominal.horizon_bits(cp.t_F_max, cp.Ts), xs0)
+    d0 = plan.plan_sx(P["A_cl"], P["GS"], P["S"], plan.horizon_samples(tF, cp.Ts),
+                         plan.horizon_bits(cp.t_F_max, cp.Ts), xs0)
     # Observer prior of a(0) (proposed: e(0) = 0), or sigma''(0) for s_ism (reference [18]).
     s0 = xe0[2] if kind == "proposed" else xs0[2]
     # A bad first sample gives a plan and a prior from the stand-ins: start as after a
     # fallback (mode 2), so the first good sample restarts the observer and recovery re-plans.
     mode0 = (ca.if_else(ca.logic_and(gd.meas_ok, gd.ref_ok), MODE_PLAN, MODE_RESTART) if kind == "proposed"
              else ca.SX(MODE_PLAN))
-    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, nominal.horizon_samples(tF, cp.Ts), 0.0, ref[0], mode0, xe0)
+    state = ca.vertcat(0.0, d0, s0, 0.0, 0.0, plan.horizon_samples(tF, cp.Ts), 0.0, ref[0], mode0, xe0)
     status = gd.bits + guard.bits(
         (ca.logic_not(ca.logic_and(tF_in >= cp.t_F_min, tF_in <= cp.t_F_max)), STATUS_TF_CLAMP),
         (ca.logic_not(ca.logic_and(gd.meas_ok, gd.ref_ok)), STATUS_FALLBACK))

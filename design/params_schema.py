@@ -20,7 +20,7 @@ from typing import Any
 
 INF = math.inf
 
-# Hard limits on t_F [s]: the embedded init (design.nominal.delta0_sx) is checked against the
+# Hard limits on t_F [s]: the embedded init (design.plan.delta0_sx) is checked against the
 # definition in long double to 1e-10 relative over the configured [t_F_min, t_F_max] of each
 # profile (tests/test_model_domain.py); below 10 ms the plan's Gramian is near singular.
 T_F_VERIFIED = (0.01, 10.0)

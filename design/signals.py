@@ -12,8 +12,10 @@ REF_NAMES = ("y_ref", "dy_ref", "ddy_ref", "dddy_ref")
 REF_UNITS = ("m", "m/s", "m/s^2", "m/s^3")
 STATE_NAMES = ("k", "delta_1", "delta_2", "delta_3", "s_mem", "v1", "u_prev", "N_F", "z_prev", "y_ref_prev",
                "mode", "y_hat", "v_hat", "a_hat", "w_hat", "dw_hat")
-STATE_UNITS = ("samples", "m", "m/s", "m/s^2", "m/s^2", "m/s^3", "V", "samples", "m/s^3", "m", "1",
+STATE_UNITS = ("samples", "m/s^5", "m/s^4", "m/s^3", "m/s^2", "m/s^3", "V", "samples", "m/s^3", "m", "1",
                "m", "m/s", "m/s^2", "m/s^3", "m/s^4")
+# delta: B^T delta = delta_3 enters the jerk (m/s^3); delta' = -A_c^T delta makes delta_2 = -delta_3' + ...
+# (m/s^4) and delta_1 (m/s^5).
 # s_mem: observer prior of the acceleration a (proposed) or sigma''(0) (reference [18]);
 # v1: observer integrator (proposed) or integral of u_n (reference [18], m/s^2);
 # z_prev: the observer's estimate at the previous sample (unused by reference [18]);

@@ -26,7 +26,7 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
-from design import estimator, nominal
+from design import estimator, nominal, plan
 from design.params import Controller, Guard, Params, Recovery
 
 KINDS = ("proposed", "ism")
@@ -145,7 +145,7 @@ def values(params: Params, kind: str) -> dict[str, np.ndarray]:
     """
     cp, ep, rp = params.controller, params.estimator, params.recovery
     c = nominal.chain(3, np.diag(cp.Q_diag))
-    Acl, G, S = nominal.sampled_loop(c, cp.Ts)
+    Acl, G, S = plan.sampled_loop(c, cp.Ts)
 
     def col(m: np.ndarray) -> np.ndarray:
         return np.asarray(m, dtype=float).flatten(order="F")
@@ -155,8 +155,8 @@ def values(params: Params, kind: str) -> dict[str, np.ndarray]:
         "GS": col(G @ S), "S": col(S),
     }
     if kind == "proposed":
-        known["K_replan"] = col(nominal.plan_gain(c, rp.t_replan, cp.Ts))
-        known["N_replan"] = np.array([nominal.horizon_samples(rp.t_replan, cp.Ts)])
+        known["K_replan"] = col(plan.plan_gain(c, rp.t_replan, cp.Ts))
+        known["N_replan"] = np.array([plan.horizon_samples(rp.t_replan, cp.Ts)])
     if ep.kind == "eso":
         known["L_eso"] = col(estimator.eso_gain(ep, cp.Ts))
     out: dict[str, np.ndarray] = {}

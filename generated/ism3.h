@@ -102,7 +102,7 @@ typedef struct {
 /* The controller's state: written by ism3_init, advanced by ism3_step. */
 typedef struct {
     ism3_real k;               /* samples */
-    ism3_real delta[3];        /* m, m/s, m/s^2 */
+    ism3_real delta[3];        /* m/s^5, m/s^4, m/s^3 */
     ism3_real s_mem;           /* m/s^2 */
     ism3_real v1;              /* m/s^3 */
     ism3_real u_prev;          /* V */

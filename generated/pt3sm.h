@@ -102,7 +102,7 @@ typedef struct {
 /* The controller's state: written by pt3sm_init, advanced by pt3sm_step. */
 typedef struct {
     pt3sm_real k;              /* samples */
-    pt3sm_real delta[3];       /* m, m/s, m/s^2 */
+    pt3sm_real delta[3];       /* m/s^5, m/s^4, m/s^3 */
     pt3sm_real s_mem;          /* m/s^2 */
     pt3sm_real v1;             /* m/s^3 */
     pt3sm_real u_prev;         /* V */

@@ -29,7 +29,7 @@ LOCKSTEP_SAMPLES = 2000
 
 TRACE = {
     "init": "design.control_law._init: guard (design.guard.validate) -> estimator prior from the first sample -> "
-            "x_s(0) -> nominal.plan_sx (sampled plan in delta(t_F), binary powering, matrices from P_params)"
+            "x_s(0) -> design.plan.plan_sx (sampled plan in delta(t_F), binary powering, matrices from P_params)"
             " -> observer/ISM memory",
     "verdict": "design.control_law._verdict: design.guard.validate, the mode and the end-stop contact -> "
                "1 on the normal path",

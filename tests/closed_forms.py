@@ -16,10 +16,17 @@ polynomials in the pressure in bar (design/actuator.toml ``[fit]``).
 Written from the spec only, independently of ``design/``: numpy, and the plant constants and fitted
 coefficients read from :class:`design.params.Params` (no ``design.derived``, no ``design.valve``).
 The state is ordered as in the spec, x = [p_N, p_P, v, y].
+
+The reference of the interval enclosures sits here too (tests/test_interval.py, test_enclosure.py,
+test_certificate.py): :func:`exact_eval` runs a CasADi SX graph's own instruction list in
+:class:`fractions.Fraction` arithmetic on its double constants and inputs, without any rounding.
 """
 
 from __future__ import annotations
 
+from fractions import Fraction
+
+import casadi as ca
 import numpy as np
 from numpy.polynomial import polynomial as npoly
 
@@ -211,3 +218,75 @@ def closed_form_accel(p: Params, X: np.ndarray, F: np.ndarray | float) -> np.nda
     """The true acceleration of eq. (1): a = (S (p_P - p_N) - b_v v - F_ext) / M [m/s^2]."""
     pl = p.plant
     return (pl.S * (X[1] - X[0]) - pl.b_v * X[2] - np.asarray(F, dtype=float)) / pl.M
+
+
+# --- exact rational evaluation of a CasADi graph (the interval enclosures' reference) ---------
+
+
+def _program(f: ca.Function) -> list[tuple[int, list[int], list[int], float]]:
+    """The instruction list of an SX Function: (op, output, input, constant) per instruction."""
+    return [(f.instruction_id(k), f.instruction_output(k), f.instruction_input(k),
+             f.instruction_constant(k) if f.instruction_id(k) == ca.OP_CONST else 0.0)
+            for k in range(f.n_instructions())]
+
+
+def exact_eval(f: ca.Function, x: np.ndarray, program: list | None = None) -> Fraction | None:
+    """Exact rational value of the first output nonzero of an SX Function at the point x.
+
+    Runs the same instruction list as ``certificate.interval_eval``, but in Fraction arithmetic on the
+    graph's double constants and the double inputs: no rounding at all. None where a divisor is 0.
+    """
+    offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
+    r: dict[int, Fraction] = {}
+    for op, o, i, const in _program(f) if program is None else program:
+        if op == ca.OP_CONST:
+            r[o[0]] = Fraction(const)
+        elif op == ca.OP_INPUT:
+            r[o[0]] = Fraction(float(x[offsets[i[0]] + i[1]]))
+        elif op == ca.OP_OUTPUT:
+            if o[0] == 0 and o[1] == 0:
+                return r[i[0]]
+        elif op in (ca.OP_DIV, ca.OP_INV):
+            num, den = (r[i[0]], r[i[1]]) if op == ca.OP_DIV else (Fraction(1), r[i[0]])
+            if den == 0:
+                return None
+            r[o[0]] = num / den
+        elif op == ca.OP_ADD:
+            r[o[0]] = r[i[0]] + r[i[1]]
+        elif op == ca.OP_SUB:
+            r[o[0]] = r[i[0]] - r[i[1]]
+        elif op == ca.OP_MUL:
+            r[o[0]] = r[i[0]] * r[i[1]]
+        elif op == ca.OP_NEG:
+            r[o[0]] = -r[i[0]]
+        elif op == ca.OP_TWICE:
+            r[o[0]] = 2 * r[i[0]]
+        elif op == ca.OP_SQ:
+            r[o[0]] = r[i[0]] * r[i[0]]
+        elif op == ca.OP_ASSIGN:
+            r[o[0]] = r[i[0]]
+        else:
+            raise ValueError(f"exact_eval: op {op}")
+    return Fraction(0)  # structural zero output
+
+
+def exact_at(f: ca.Function, pts: np.ndarray) -> list[list[Fraction | None]]:
+    """:func:`exact_eval` at pts of shape (dim, boxes, points): one list of values per box."""
+    prog = _program(f)
+    return [[exact_eval(f, pts[:, b, j], prog) for j in range(pts.shape[2])] for b in range(pts.shape[1])]
+
+
+def enclosure_misses(vals: list[list[Fraction | None]], b_lo: np.ndarray, b_hi: np.ndarray) -> list[tuple]:
+    """(box, point, value, lower, upper) of every exact value outside its box's enclosure [b_lo, b_hi]."""
+    misses = []
+    for b, row in enumerate(vals):
+        # NaN is no enclosure at all; an infinite end bounds nothing on its side.
+        if np.isnan(b_lo[b]) or np.isnan(b_hi[b]):
+            misses.append((b, -1, None, float(b_lo[b]), float(b_hi[b])))
+            continue
+        lo_b = Fraction(float(b_lo[b])) if np.isfinite(b_lo[b]) else None
+        hi_b = Fraction(float(b_hi[b])) if np.isfinite(b_hi[b]) else None
+        for j, v in enumerate(row):
+            if v is not None and ((lo_b is not None and v < lo_b) or (hi_b is not None and v > hi_b)):
+                misses.append((b, j, float(v), float(b_lo[b]), float(b_hi[b])))
+    return misses

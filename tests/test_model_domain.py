@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from design import control_law as cl
-from design import nominal, params
+from design import nominal, params, plan
 from harness.sil import CController
 from tests.closed_forms import closed_form_phi
 
@@ -97,7 +97,7 @@ def test_loader_requires_the_domain_inside_the_positive_psi_range() -> None:
 def _plan_reference(c: nominal.Chain, Ns: list[int]) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(A_cl^N, S^N, G_N) at each N by the definition G_N = sum_{m=1}^N A_cl^{m-1} G S^m, summed term by
     term in long double (64-bit mantissa): independent of the binary powering under test."""
-    Acl, G, S = (m.astype(np.longdouble) for m in nominal.sampled_loop(c, CP.Ts))
+    Acl, G, S = (m.astype(np.longdouble) for m in plan.sampled_loop(c, CP.Ts))
     A, Sm, GN = np.eye(3, dtype=np.longdouble), S.copy(), np.zeros((3, 3), dtype=np.longdouble)
     out, want = {}, set(Ns)
     for m in range(1, max(Ns) + 1):
@@ -116,9 +116,9 @@ def test_embedded_delta0_verified_over_the_whole_t_f_range(profile: str | None) 
     cp = p.controller
     c = nominal.chain(3, np.diag(cp.Q_diag))
     tf, x = ca.SX.sym("t_F"), ca.SX.sym("x", 3)
-    f = ca.Function("d0", [tf, x], [nominal.delta0_sx(c, tf, x, cp.Ts, cp.t_F_max)])
+    f = ca.Function("d0", [tf, x], [plan.delta0_sx(c, tf, x, cp.Ts, cp.t_F_max)])
     t_grid = np.concatenate([np.linspace(cp.t_F_min, cp.t_F_max, 40), [0.0123, 2.0, 3.0]])
-    Ns = [int(nominal.horizon_samples(t, cp.Ts)) for t in t_grid]
+    Ns = [int(plan.horizon_samples(t, cp.Ts)) for t in t_grid]
     ref = _plan_reference(c, Ns)
     worst_sx = worst_np = 0.0
     for t_F, N in zip(t_grid, Ns, strict=True):
@@ -127,7 +127,7 @@ def test_embedded_delta0_verified_over_the_whole_t_f_range(profile: str | None) 
             want = -SN @ np.linalg.solve(GN, AN @ x0)
             scale = np.max(np.abs(want))
             worst_sx = max(worst_sx, float(np.max(np.abs(np.asarray(f(t_F, x0)).ravel() - want)) / scale))
-            worst_np = max(worst_np, float(np.max(np.abs(nominal.delta0_sampled(c, t_F, x0, cp.Ts) - want)) / scale))
+            worst_np = max(worst_np, float(np.max(np.abs(plan.delta0_sampled(c, t_F, x0, cp.Ts) - want)) / scale))
     assert worst_sx <= 1e-10, worst_sx  # the embedded init (C is the same graph: SIL lockstep)
     assert worst_np <= 1e-10, worst_np  # the design-time value (recovery re-plan gain, tests)
 

@@ -15,7 +15,7 @@ import pytest
 import scipy.linalg as sla
 from scipy.integrate import quad_vec, solve_ivp
 
-from design import nominal
+from design import nominal, plan
 
 ROOT = Path(__file__).resolve().parents[1]
 SQ2 = math.sqrt(2.0)
@@ -113,7 +113,7 @@ def test_delta0_against_independent_formula(c: nominal.Chain, xs0: np.ndarray) -
 def test_delta0_sx_against_delta0(c: nominal.Chain, t_F: float) -> None:
     tf = ca.SX.sym("t_F")
     x = ca.SX.sym("x", 3)
-    f = ca.Function("d0", [tf, x], [nominal.delta0_sx(c, tf, x)])
+    f = ca.Function("d0", [tf, x], [plan.delta0_sx(c, tf, x)])
     for xs0 in (TABLE[0][0], TABLE[1][0], np.array([0.01, 0.2, -0.5])):
         got = np.asarray(f(t_F, xs0)).ravel()
         # The embedded (Taylor + squaring, symbolic QR) delta(0) equals the scipy expm/solve one to 1e-11.
@@ -257,7 +257,7 @@ def test_delta0_sampled_reaches_zero_on_the_zoh_loop(t_F: float) -> None:
     Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, 4))]]) * Ts)
     Ad, Bd = Z[:3, :3], Z[:3, 3]
     x = np.array([0.0, -0.04, 0.0])
-    d = nominal.delta0_sampled(c, t_F, x, Ts)
+    d = plan.delta0_sampled(c, t_F, x, Ts)
     E = sla.expm(-c.Ac.T * Ts)
     for _ in range(int(round(t_F / Ts))):
         u = float(-(c.B.T @ c.M @ x)[0] + d[2])

@@ -21,7 +21,7 @@ import pytest
 import scipy.linalg as sla
 
 from design import control_law as cl
-from design import nominal, recovery
+from design import nominal, plan, recovery
 from design import params as params_mod
 from design.params import Params
 
@@ -102,7 +102,7 @@ def test_replan_gain_reaches_zero_at_the_horizon(profile: str | None) -> None:
     Ad, Bd = Z[:3, :3], Z[:3, 3:]
     E = sla.expm(-c.Ac.T * Ts)
     x0 = np.array([1e-3, -5e-3, 0.05])
-    x, delta = x0.copy(), nominal.plan_gain(c, T, Ts) @ x0
+    x, delta = x0.copy(), plan.plan_gain(c, T, Ts) @ x0
     for _ in range(int(round(T / Ts))):
         u = -float((c.B.T @ c.M @ x)[0]) + delta[2]
         x, delta = Ad @ x + Bd[:, 0] * u, E @ delta
@@ -166,7 +166,7 @@ def test_exit_box_replans(p: Params, ctl: dict[str, cl.Controller]) -> None:
     _, nxt, d, st = run_step(c, x, meas)
     assert st & cl.STATUS_REPLAN and not st & cl.STATUS_RECOVERY and not st & cl.STATUS_SATURATED
     chain = nominal.chain(3, np.diag(p.controller.Q_diag))
-    delta0 = nominal.plan_gain(chain, r.t_replan, p.controller.Ts) @ xs
+    delta0 = plan.plan_gain(chain, r.t_replan, p.controller.Ts) @ xs
     # The plan starts at this sample: u_n is the nominal law with the fresh delta(0), and
     # the state carries k = 1, N_F = t_replan / Ts samples and delta after one sample.
     np.testing.assert_allclose(d[DIAG["u_n"]], -(chain.B.T @ chain.M) @ xs + delta0[2], rtol=1e-9)
@@ -335,7 +335,7 @@ def test_default_exit_box_replans(pb: Params, cb: cl.Controller) -> None:
     chain = nominal.chain(3, np.diag(pb.controller.Q_diag))  # the default's Q
     xs_est = d[[DIAG["sigma"], DIAG["dsigma"], DIAG["ddsigma"]]]
     np.testing.assert_allclose(xs_est, xs, rtol=1e-9)
-    delta0 = nominal.plan_gain(chain, r.t_replan, pb.controller.Ts) @ xs_est
+    delta0 = plan.plan_gain(chain, r.t_replan, pb.controller.Ts) @ xs_est
     np.testing.assert_allclose(d[DIAG["u_n"]], -(chain.B.T @ chain.M) @ xs_est + delta0[2], rtol=1e-9)
     assert nxt[IDX["k"]] == 1.0 and nxt[IDX["mode"]] == 0.0
     assert nxt[IDX["N_F"]] == round(r.t_replan / pb.controller.Ts)

@@ -298,18 +298,14 @@ int main(void)
             p = put_hex(p, ticks(t1, t2), 8);
             p = put_hex(p, ticks(t0, t1), 8);
             p = put_hex(p, status, 8);
-            p = put_real(p, o.u);
-            p = put_real(p, o.sigma);
-            p = put_real(p, o.dsigma);
-            p = put_real(p, o.ddsigma);
-            p = put_real(p, o.e);
-            p = put_real(p, o.z);
-            p = put_real(p, o.u_n);
-            p = put_real(p, o.u_d);
-            p = put_real(p, o.Phi);
-            p = put_real(p, o.Psi);
-            p = put_real(p, o.u_tilde);
-            p = put_real(p, o.u_raw);
+            {   /* u and the diagnostics, in the output struct's order */
+                const real fields[12] = {o.u, o.sigma, o.dsigma, o.ddsigma, o.e, o.z, o.u_n, o.u_d,
+                                         o.Phi, o.Psi, o.u_tilde, o.u_raw};
+                int j;
+                for (j = 0; j < 12; ++j) {
+                    p = put_real(p, fields[j]);
+                }
+            }
             p = put_state(p);
         } else if (in[0] == 'C') {
             p = put_hex(p, calibrate(n), 8);

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from design import nominal, observer
+from design import nominal, observer, plan
 from design.params import Params
 
 W_GRID = (5.0, 7.0, 8.0, 10.0, 12.0, 14.0)  # 1/s-scale of the nominal poles
@@ -256,12 +256,12 @@ def plan_checks(Q_diag: Sequence[float], Ts: float, t_F: float = T_F_NOMINAL) ->
         One per initial condition; the predefined time holds when x_s(t_F) is 0 to rounding.
     """
     c = nominal.chain(3, np.diag(Q_diag))
-    Acl, G, _ = nominal.sampled_loop(c, Ts)
+    Acl, G, _ = plan.sampled_loop(c, Ts)
     E = nominal.delta_transition(c, Ts)  # delta_{k+1} = E delta_k, as the embedded step
-    N = int(nominal.horizon_samples(t_F, Ts))
+    N = int(plan.horizon_samples(t_F, Ts))
     out = []
     for name, x0 in X0S.items():
-        d0 = nominal.delta0_sampled(c, t_F, np.array(x0), Ts)
+        d0 = plan.delta0_sampled(c, t_F, np.array(x0), Ts)
         x, d = np.array(x0, dtype=float), d0.copy()
         for _ in range(N):
             x, d = Acl @ x + G @ d, E @ d
@@ -292,7 +292,7 @@ def float_tf_limit(w: float, Ts: float, t_F_hi: float = 10.0) -> float:
     x0s = np.array(list(X0S.values())).T
     last = 0.0
     for t in np.arange(TF_SCAN, t_F_hi + 1e-9, TF_SCAN):
-        if np.min(np.abs(nominal.plan_gain(c, float(t), Ts) @ x0s)) < FLT_MIN:
+        if np.min(np.abs(plan.plan_gain(c, float(t), Ts) @ x0s)) < FLT_MIN:
             return last
         last = float(round(t, 6))
     return last
