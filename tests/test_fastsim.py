@@ -218,8 +218,9 @@ def _c_helper(src: str, name: str) -> str:
 
 
 def test_simulator_compiles_casadis_own_fmax_fmin(params, tmp_path) -> None:
-    """The compiled source's fmax/fmin are byte-for-byte what CasADi emits for the controller (libm
-    semantics: NaN dropped), as in generated/; no flag that changes floating-point semantics."""
+    """The compiled source's fmax/fmin helpers are byte-for-byte what CasADi emits for the controller,
+    as in generated/; no flag that changes floating-point semantics. The default build binds the libm
+    names to INLINE_MINMAX (tested below against libm), the other build calls libm."""
     cfg = fs.Config(n_samples=2000, decimation=10)
     lib = fs.compile_library(params, cfg)
     src = (lib.parent / "fastsim_run.c").read_text()
@@ -235,14 +236,63 @@ def test_simulator_compiles_casadis_own_fmax_fmin(params, tmp_path) -> None:
         for text in shipped:
             assert body == _c_helper(text, name)
     assert src.count("x != x") == 0  # the old NaN-propagating patch
+    assert src.startswith("/* harness.fastsim") and fs.cache.INLINE_MINMAX in src
     flags = " ".join(fs.DEFAULT_FLAGS)
     for bad in ("-ffast-math", "-ffinite-math-only", "-Ofast", "-std=c89", "-ansi"):
         assert bad not in flags  # c89 would select CasADi's pre-C99 branch (x > y ? x : y)
     if shutil.which("nm"):
-        undefined = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True,
-                                   check=True).stdout.split()
-        symbols = {u.split("@")[0] for u in undefined}
-        assert {"fmax", "fmin"} <= symbols  # the calls go to libm
+        def libm_calls(path: Path) -> set[str]:
+            out = subprocess.run(["nm", "-D", "--undefined-only", str(path)], capture_output=True, text=True,
+                                 check=True).stdout.split()
+            return {u.split("@")[0] for u in out} & {"fmax", "fmin"}
+
+        assert libm_calls(lib) == set()
+        assert libm_calls(fs.compile_library(params, cfg, inline_minmax=False)) == {"fmax", "fmin"}
+
+
+MINMAX_CHECK = r"""
+#include <stdio.h>
+#include <string.h>
+#include <stdint.h>
+static uint64_t bits(double v) { uint64_t b; memcpy(&b, &v, 8); return b; }
+int main(void) {
+    double v[] = {0.0, -0.0, 1.0, -1.0, 5e-324, -5e-324, 1e-310, 2.2250738585072014e-308, 1.7976931348623157e308,
+                  -1.7976931348623157e308, INFINITY, -INFINITY, NAN, -NAN, 2.5, 2.5000000000000004};
+    double (*volatile lmin)(double, double) = LIBM_FMIN;  /* the library's functions, not the macros */
+    double (*volatile lmax)(double, double) = LIBM_FMAX;
+    int n = (int)(sizeof v / sizeof v[0]), bad = 0, i, j;
+    for (i = 0; i < n; ++i) for (j = 0; j < n; ++j) {
+        int both_nan = v[i] != v[i] && v[j] != v[j];  /* any NaN is right; payloads may differ */
+        if (!both_nan && bits(lmin(v[i], v[j])) != bits(fastsim_fmin(v[i], v[j]))) bad++;
+        if (!both_nan && bits(lmax(v[i], v[j])) != bits(fastsim_fmax(v[i], v[j]))) bad++;
+    }
+    printf("%d %d\n", bad, 2 * n * n);
+    return 0;
+}
+"""
+
+
+def test_inline_minmax_is_this_libms_fmin_fmax_bit_for_bit(tmp_path) -> None:
+    # Reference: this machine's libm, called through function pointers taken before the macros exist.
+    src = tmp_path / "minmax.c"
+    src.write_text("#include <math.h>\nstatic double (*const LIBM_FMIN)(double, double) = fmin;\n"
+                   "static double (*const LIBM_FMAX)(double, double) = fmax;\n" + fs.cache.INLINE_MINMAX
+                   + MINMAX_CHECK)
+    exe = tmp_path / "minmax"
+    subprocess.run(["gcc", "-std=c99", *fs.DEFAULT_FLAGS, str(src), "-lm", "-o", str(exe)], check=True)
+    bad, total = (int(v) for v in subprocess.run([str(exe)], capture_output=True, text=True,
+                                                   check=True).stdout.split())
+    assert total == 2 * 16 * 16 and bad == 0
+
+
+def test_inline_minmax_leaves_every_record_bit_for_bit(params) -> None:
+    # Bench sensors and the ISO valve: saturation-free paper run, both builds of the same source.
+    cfg = fs.Config(kind="proposed", valve="iso", sensors="bench", n_samples=3000, decimation=1)
+    kw, noise = fs.sensor_inputs(sim.Sensors.bench(params, seed=3), cfg.n_samples)
+    p = fs.default_inputs(params, t_F=2.0, **kw)
+    runs = [fs.FastSim(fs.compile_library(params, cfg, inline_minmax=flag)).run(p, noise) for flag in (True, False)]
+    assert np.array_equal(runs[0].rec.view(np.uint64), runs[1].rec.view(np.uint64))
+    assert np.array_equal(runs[0].final.view(np.uint64), runs[1].final.view(np.uint64))
 
 
 # --- Simulator failures ------------------------------------------------------------------------------
@@ -304,3 +354,15 @@ def test_end_stop_contact_integrates_or_is_flagged(params) -> None:
     k = int(round(m["t_sim_fail"] / params.controller.Ts))
     assert k <= int(np.argmax(contact)) + 1  # flagged when the stop is reached, before it blows up
     assert np.max(np.abs(coarse.y[:k] - run.x[:k, 3])) < POSITION_BOUND
+
+
+def test_decimated_records_are_every_kth_sample_bit_for_bit(params) -> None:
+    # A block runs its first sample with the record and the others without it (model.build): the kept
+    # records and the final state must be exactly those of the undecimated run.
+    kw, noise = fs.sensor_inputs(sim.Sensors.bench(params, seed=5), 1500)
+    p = fs.default_inputs(params, t_F=1.0, **kw)
+    full, dec = (fs.FastSim.load(params, fs.Config(sensors="bench", n_samples=1500, decimation=d)).run(p, noise)
+                 for d in (1, 5))
+    assert dec.rec.shape[0] == 300
+    assert np.array_equal(dec.rec.view(np.uint64), full.rec[::5].view(np.uint64))
+    assert np.array_equal(dec.final.view(np.uint64), full.final.view(np.uint64))

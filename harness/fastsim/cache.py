@@ -3,8 +3,12 @@
 The whole run (``harness.fastsim.model.build``) is code-generated to C and compiled with
 :data:`DEFAULT_FLAGS` into ``build/fastsim/<hash of the source>/``, next to a ``meta.json``
 (:class:`Meta`) that the loader (and every campaign worker) reads instead of rebuilding the model.
-The simulated controller is the shipped one: the generated C is compiled as CasADi emits it (libm
-fmax/fmin, exactly as in generated/), with flags that do not change floating-point semantics.
+The simulated controller is the shipped one: the generated C is compiled as CasADi emits it, with
+flags that do not change floating-point semantics. One binding differs from generated/'s build:
+``fmin``/``fmax`` are inline functions with glibc's x86-64 results (``minsd``/``maxsd`` on ordered
+operands, the non-NaN operand otherwise) instead of calls through the PLT, which cost 9 % of a run;
+tests/test_fastsim.py checks them bit for bit against this machine's libm on signed zeros, NaN,
+infinities and denormals, and a run's records against a libm-bound build of the same source.
 """
 
 from __future__ import annotations
@@ -29,6 +33,13 @@ CACHE_DIR = ROOT / "build" / "fastsim"
 
 # -fno-semantic-interposition lets gcc inline the generated helpers (casadi_sq, ...) in a -fPIC library;
 # -fno-math-errno inlines sqrt (NaN semantics unchanged). No -march=native: a shared cache may serve other CPUs.
+# glibc's x86-64 fmin/fmax, inline (see the module docstring); both-NaN returns x, a NaN either way.
+INLINE_MINMAX = r"""#include <math.h>
+static inline double fastsim_fmin(double x, double y) { double m = x < y ? x : y; return y != y ? x : m; }
+static inline double fastsim_fmax(double x, double y) { double m = x > y ? x : y; return y != y ? x : m; }
+#define fmin fastsim_fmin
+#define fmax fastsim_fmax
+"""
 DEFAULT_FLAGS = ("-O3", "-fno-semantic-interposition", "-fno-math-errno")
 
 
@@ -48,11 +59,31 @@ class Meta:
 
 
 def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *, cc: str = "gcc",
-                    flags: tuple[str, ...] = DEFAULT_FLAGS) -> Path:
+                    flags: tuple[str, ...] = DEFAULT_FLAGS, inline_minmax: bool = True) -> Path:
     """Generate C for ``cfg``, compile it into ``cache_dir/<hash>/`` (if not there yet); return the .so path.
 
     The cache key is the SHA-256 of the generated source (plus the compiler flags), so any change of
     the controller, the plant or the parameters gives a new library.
+
+    Parameters
+    ----------
+    params : Params
+        Parameters of the controller and of the truth plant.
+    cfg : Config
+        What changes the generated code (controller kind, valve, sensors, length, sub-steps).
+    cache_dir : Path
+        Root of the cache.
+    cc : str
+        C compiler.
+    flags : tuple of str
+        Compiler flags (:data:`DEFAULT_FLAGS`).
+    inline_minmax : bool
+        Bind fmin/fmax to :data:`INLINE_MINMAX` (default) or to libm's functions.
+
+    Returns
+    -------
+    Path
+        The shared library.
     """
     fns = build(params, cfg)
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,7 +91,7 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
         cg.add(fns.run)
         cg.generate(tmp + os.sep)
         src = Path(tmp, "fastsim_run.c").read_text()
-    src = f"/* harness.fastsim {json.dumps(asdict(cfg))} */\n" + src
+    src = f"/* harness.fastsim {json.dumps(asdict(cfg))} */\n" + (INLINE_MINMAX if inline_minmax else "") + src
     key = hashlib.sha256((src + "\n" + cc + " " + " ".join(flags)).encode()).hexdigest()[:16]
     out = Path(cache_dir) / key
     lib = out / "fastsim_run.so"

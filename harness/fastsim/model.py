@@ -25,6 +25,10 @@ So a sample that may touch a stop (|y| + |v| Ts + CONTACT_MARGIN >= y_stop) is i
 at the first contact sample of the test's 6 kN push with the tuned controller, 16 steps 0.27 um)
 through a CasADi switch, which evaluates only the branch taken: a run that stays off the stops costs
 what it did.
+
+Decimation: a block of ``Config.decimation`` samples keeps the record of its first sample only, so the
+other samples run a variant without the record outputs (3 % of a run); the records are bit for bit those
+of the full step.
 """
 
 from __future__ import annotations
@@ -211,6 +215,8 @@ def build(params: Params, cfg: Config) -> Functions:
     rec = ca.vertcat(t, x, u, meas, ref, diag)
     # Everything but the plant integration is one SX function (cse: one evaluation of shared terms).
     pre = ca.Function("fastsim_pre", [X, p, w], [u, k1, near, rest_next, rec], {"cse": True})
+    # The same without the record: a block keeps only its first sample's, so the others skip computing it.
+    pre_norec = ca.Function("fastsim_pre_norec", [X, p, w], [u, k1, near, rest_next], {"cse": True})
 
     # The plant step: the contact integrator only on samples that may reach a stop. A CasADi switch
     # (not if_else on SX, which evaluates both branches) so that the off-stop samples do not pay for it.
@@ -219,21 +225,30 @@ def build(params: Params, cfg: Config) -> Functions:
         integrate = ca.Function.if_else("fastsim_integrate", _integrator(params, cfg, cfg.contact_substeps, cpn),
                                         coarse)
     Xm, pmx, wm = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw)
-    u_m, k1_m, near_m, rest_m, rec_m = pre(Xm, pmx, wm)
     phasor = [Xm[names.index(n)] for n in ("sin_F", "cos_F")]
-    if cfg.contact_substeps != cfg.substeps:
-        x_next = integrate(near_m, Xm[0:4], k1_m, u_m, *phasor, pmx)
-    else:
-        x_next = coarse(Xm[0:4], k1_m, u_m, *phasor, pmx)
-    step = ca.Function("fastsim_step", [Xm, pmx, wm], [ca.vertcat(x_next, rest_m), rec_m], ["X", "p", "w"],
-                       ["X_next", "rec"])
+
+    def advance(u_m: ca.MX, k1_m: ca.MX, near_m: ca.MX) -> ca.MX:
+        if cfg.contact_substeps != cfg.substeps:
+            return integrate(near_m, Xm[0:4], k1_m, u_m, *phasor, pmx)
+        return coarse(Xm[0:4], k1_m, u_m, *phasor, pmx)
+
+    u_m, k1_m, near_m, rest_m, rec_m = pre(Xm, pmx, wm)
+    step = ca.Function("fastsim_step", [Xm, pmx, wm], [ca.vertcat(advance(u_m, k1_m, near_m), rest_m), rec_m],
+                       ["X", "p", "w"], ["X_next", "rec"])
+    u_n, k1_n, near_n, rest_n = pre_norec(Xm, pmx, wm)
+    step_norec = ca.Function("fastsim_step_norec", [Xm, pmx, wm], [ca.vertcat(advance(u_n, k1_n, near_n), rest_n)],
+                             ["X", "p", "w"], ["X_next"])
 
     # Decimation block: D samples, keep the final state and the first sample's record.
     D = cfg.decimation
-    inner = step.mapaccum("fastsim_block_map", D)
     Xb, pb, wb = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw, D)
-    Xs, recs = inner(Xb, pb, wb)
-    block = ca.Function("fastsim_block", [Xb, pb, wb], [Xs[:, D - 1], recs[:, 0]])
+    X1, rec0 = step(Xb, pb, wb[:, 0])
+    if D > 1:
+        Xs = step_norec.mapaccum("fastsim_block_map", D - 1)(X1, pb, wb[:, 1:])
+        X_end = Xs[:, D - 2]
+    else:
+        X_end = X1
+    block = ca.Function("fastsim_block", [Xb, pb, wb], [X_end, rec0])
     outer = block.mapaccum("fastsim_outer", cfg.n_samples // D)
 
     # The final state (after the last sample) is checked as well; no step is taken from it.
