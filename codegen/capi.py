@@ -28,11 +28,32 @@ def _struct(name: str, fields: list[tuple[str, type]]) -> type[ctypes.Structure]
     return type(name, (ctypes.Structure,), {"_fields_": fields})
 
 
-def _vector(name: str, v: np.ndarray | list[float], n: int) -> np.ndarray:
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (n,):
-        raise ValueError(f"{name}: expected {n} numbers, got shape {np.shape(v)}")
-    return a
+def as_vector(name: str, v: np.ndarray | list[float], n: int) -> np.ndarray:
+    """``v`` (any shape with ``n`` entries) as a float vector.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the error.
+    v : array_like
+        The values (any shape).
+    n : int
+        How many there must be.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,), float.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, the expected count and the shape given.
+    """
+    try:
+        return np.asarray(v, dtype=float).reshape(n)
+    except ValueError:
+        raise ValueError(f"{name}: expected {n} numbers, got shape {np.shape(v)}") from None
 
 
 class CApi:
@@ -168,8 +189,8 @@ class CController:
         self._xv = np.frombuffer((rt * nx).from_buffer(self._state), dtype=dt)
 
     def _load_inputs(self, meas: np.ndarray, ref: np.ndarray) -> None:
-        self._mv[:] = _vector("meas", meas, len(control_law.MEAS_NAMES))
-        self._rv[:] = _vector("ref", ref, len(control_law.REF_NAMES))
+        self._mv[:] = as_vector("meas", meas, len(control_law.MEAS_NAMES))
+        self._rv[:] = as_vector("ref", ref, len(control_law.REF_NAMES))
 
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
         """Initialise from the first sample with ``self.par``; returns the status word.
@@ -297,7 +318,7 @@ class CController:
         if self._state.ready != READY_WORD:
             raise ValueError(f"{self.prefix}: the state is not initialised (ready = {self._state.ready:#x}); "
                              "call init first, then set x")
-        self._xv[:] = _vector("x", value, len(control_law.STATE_NAMES))
+        self._xv[:] = as_vector("x", value, len(control_law.STATE_NAMES))
 
 
 def library(path: Path | str) -> ctypes.CDLL:

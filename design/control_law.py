@@ -73,8 +73,6 @@ class Controller:
     E_delta: np.ndarray
     tunables: tuple[tunable.Tunable, ...]
     par: np.ndarray
-    plan: ca.Function  # plan_p with the parameter file's values: (state, meas, ref) -> (u, state_next, diag)
-    verdict: ca.Function  # verdict_p with them: (state, meas, ref) -> normal
     init_p: ca.Function
     step_p: ca.Function
     plan_p: ca.Function
@@ -328,8 +326,7 @@ def build(params: Params, kind: str = "proposed", strict: bool = False) -> Contr
     c = nominal.chain(3, np.diag(cp.Q_diag))
     par = tunable.vector(params, kind)
     init_p, step_p = _init(params, kind), _step(params, kind, "full")
-    plan_p, verdict_p = _step(params, kind, "plan"), _verdict(params, kind)
     return Controller(name=kind, init=_baked(init_p, par, "init"), step=_baked(step_p, par, "step"), chain=c,
                       E_delta=nominal.delta_transition(c, cp.Ts), tunables=tunable.table(params, kind), par=par,
-                      plan=_baked(plan_p, par, "plan"), verdict=_baked(verdict_p, par, "verdict"),
-                      init_p=init_p, step_p=step_p, plan_p=plan_p, verdict_p=verdict_p)
+                      init_p=init_p, step_p=step_p, plan_p=_step(params, kind, "plan"),
+                      verdict_p=_verdict(params, kind))

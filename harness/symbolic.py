@@ -11,17 +11,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from codegen.capi import as_vector
 from design import control_law
 from design import params as params_mod
 from design.params import Params
-
-
-def as_vector(name: str, v: np.ndarray | list[float], n: int) -> np.ndarray:
-    """``v`` (any shape with ``n`` entries) as a float vector; ValueError naming ``name`` otherwise."""
-    try:
-        return np.asarray(v, dtype=float).reshape(n)
-    except ValueError:
-        raise ValueError(f"{name}: expected {n} numbers, got shape {np.shape(v)}") from None
 
 
 class Evaluator:
