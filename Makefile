@@ -5,7 +5,8 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit tune report report-c bench campaign fuzz fmu float target pil misra clean
+.PHONY: venv codegen test lint verify fit tune report report-c bench campaign fuzz fmu float target pil misra publish \
+	clean
 
 venv: $(STAMP)
 
@@ -15,7 +16,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-## codegen: the main job (generates, compiles and summarises the C controller)
+# Every target but codegen and publish writes its reports into report/<target>/ (git-ignored, like build/).
+
+## codegen: the main job (generates, compiles and summarises the C controller); writes generated/ and
+## docs/codegen_report.md/.html (deterministic, committed)
 codegen: venv
 	$(PYTHON) -m harness.design_cli verify
 	$(PYTHON) -m codegen
@@ -31,31 +35,33 @@ lint: venv
 verify: venv
 	$(PYTHON) -m harness.design_cli verify
 
+## fit: the valve's polynomial fit into design/actuator.toml's FIT block; its plot into report/fit/
 fit: venv
-	$(PYTHON) -m harness.design_cli fit
+	$(PYTHON) -m harness.design_cli fit --plot report/fit/valve_fit.png
 
-## tune: choose Q (w), k1, k2, rho and the ESO's q_w by closed-loop runs; writes docs/tune.md (add --write by hand)
+## tune: choose Q (w), k1, k2, rho and the ESO's q_w by closed-loop runs; writes report/tune/ (add --write by hand)
 tune: venv
-	$(PYTHON) -m harness.tune
+	$(PYTHON) -m harness.tune --out report/tune
 
 ## report: the paper's experiments on bench and ideal sensors (figures, metrics, gain study) and the issue-11
-## targets, symbolic controller, into docs/; report-c runs the compiled one into report/c
+## targets, symbolic controller, into report/experiments/; report-c runs the compiled one into report/c
 report: venv
-	mkdir -p docs/figures
-	$(PYTHON) -m harness.experiments --out docs --sensors bench
-	$(PYTHON) -m harness.experiments --out docs --sensors ideal
-	$(PYTHON) -m harness.experiments --out docs --acceptance --duration 10
+	mkdir -p report/experiments/figures
+	$(PYTHON) -m harness.experiments --out report/experiments --sensors bench
+	$(PYTHON) -m harness.experiments --out report/experiments --sensors ideal
+	$(PYTHON) -m harness.experiments --out report/experiments --acceptance --duration 10
 
 report-c: venv codegen
 	$(PYTHON) -m harness.experiments --out report/c --controller c
 
 ## bench: the C step next to a minimal generated step of the law, ctypes, CasADi; the closed-loop simulators
-## side by side (fast, plain C loop, CVODES, scipy) and the fast simulator against commit 0380609 (needs git)
+## side by side (fast, plain C loop, CVODES, scipy) and the fast simulator against commit 0380609 (needs git);
+## into report/bench/
 bench: venv
-	mkdir -p docs
-	$(PYTHON) -m harness.bench_controller | tee docs/bench_controller.txt
-	$(PYTHON) -m harness.bench_sim --baseline 0380609 | tee docs/bench_sim.txt
+	$(PYTHON) -m harness.bench_controller --out report/bench/bench_controller.txt
+	$(PYTHON) -m harness.bench_sim --baseline 0380609 --report report/bench/bench_sim.txt
 
+## campaign: a 40-run Monte-Carlo campaign on the fast simulator, into report/campaign/
 campaign: venv
 	$(PYTHON) -m harness.campaign --n 40 --seed 1 --out report/campaign
 
@@ -63,13 +69,14 @@ campaign: venv
 fuzz: venv
 	$(PYTHON) -m pytest -q tests/test_fuzz.py
 
-## target: Cortex-M4F cross-build (double and float): code size and worst-case stack of the step
+## target: Cortex-M4F cross-build (double and float): code size and worst-case stack of the step (report/target/)
 target: venv
-	$(PYTHON) -m codegen.target
+	$(PYTHON) -m codegen.target --out report/target/target_report.md
 
 ## pil: processor-in-the-loop on QEMU's Cortex-M4F (mps2-an386): lockstep with the host, closed loop, instructions/step
+## (report/pil/)
 pil: venv
-	$(PYTHON) -m harness.pil
+	$(PYTHON) -m harness.pil --out report/pil/pil_report.md
 
 ## fmu: FMI 2.0 co-simulation FMU of the proposed controller (build/pt3sm.fmu), validated by FMPy
 fmu: venv
@@ -80,8 +87,32 @@ fmu: venv
 float: venv
 	$(PYTHON) -m harness.precision
 
+## misra: cppcheck's MISRA C:2012 addon on the generated sources (report/misra/)
 misra: venv
-	$(PYTHON) -m codegen.misra
+	$(PYTHON) -m codegen.misra --out report/misra/misra_report.md
+
+## publish: publishes into docs/: regenerates every committed report there (codegen.publish.PUBLISHED: tune.md,
+## metrics_{bench,ideal}.{md,csv}, gains.md, acceptance.md, campaign_summary.md, misra_report.md, pil_report.md,
+## target_report.md, bench_controller.txt, bench_sim.txt, codegen_report.md/.html, figures/*.png), each stamped
+## with the inputs it was made from; tests/test_docs_current.py checks the stamps. Slow (every study, in full).
+## Order: pil before target and the benches before codegen_report, which include their figures.
+publish: codegen
+	mkdir -p docs/figures build/publish
+	cp design/actuator.toml build/publish/actuator.toml
+	$(PYTHON) -m harness.design_cli --params build/publish/actuator.toml fit --plot docs/figures/valve_fit.png
+	$(PYTHON) -m harness.tune --out docs
+	$(PYTHON) -m harness.experiments --out docs --sensors bench
+	$(PYTHON) -m harness.experiments --out docs --sensors ideal
+	$(PYTHON) -m harness.experiments --out docs --acceptance --duration 10
+	rm -rf build/publish/campaign
+	$(PYTHON) -m harness.campaign --n 1000 --seed 0 --out build/publish/campaign --publish docs
+	$(PYTHON) -m codegen.misra --out docs/misra_report.md
+	$(PYTHON) -m harness.pil --out docs/pil_report.md
+	$(PYTHON) -m codegen.target --out docs/target_report.md
+	$(PYTHON) -m harness.bench_controller --out docs/bench_controller.txt
+	$(PYTHON) -m harness.bench_sim --baseline 0380609 --report docs/bench_sim.txt
+	$(PYTHON) -m harness.codegen_report
+	$(PYTHON) -m pytest -q tests/test_docs_current.py
 
 clean:
 	rm -rf build report

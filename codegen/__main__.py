@@ -12,9 +12,11 @@ import sys
 from pathlib import Path
 
 from codegen import build
-from codegen.cli import Parser
-from codegen.generate import GENERATED, ROOT, Generated, render, summary_text, write_tree
+from codegen.cli import Parser, existing_file, output_dir
+from codegen.generate import GENERATED, ROOT, WORK, Generated, render, summary_text, write_tree
+from design import certificate
 from design import params as params_mod
+from design.certificate_report import verdict
 
 
 def stale_diff(g: Generated, directory: Path) -> str:
@@ -58,20 +60,26 @@ def main(argv: list[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit code: 0 on success, 1 if generated/ is stale (``--check``), no compiler was found or a
-        build failed, 2 if the parameter file is invalid.
+        Exit code: 0 on success, 1 if the certificate fails (nothing is written), generated/ is stale
+        (``--check``), no compiler was found or a build failed, 2 if the parameter file is invalid.
     """
     ap = Parser(prog="python -m codegen", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=None, help="write the tree here instead of generated/ (no build)")
+    ap.add_argument("--out", type=output_dir, default=None, help="write the tree here instead of generated/ (no build)")
     ap.add_argument("--check", action="store_true", help="fail with a diff if generated/ is stale")
     ap.add_argument("--no-build", action="store_true", help="generate only")
-    ap.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
+    ap.add_argument("--params", type=existing_file, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
     a = ap.parse_args(argv)
     try:
         p = params_mod.load(a.params)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if not a.check:
+        cert = certificate.certify(p)
+        if not cert.passed:
+            print(f"error: {p.source}: the certificate does not hold, nothing generated. {verdict(cert)}",
+                  file=sys.stderr)
+            return 1
     g = render(p)
     if a.check:
         diff = stale_diff(g, GENERATED)
@@ -103,8 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         syms = sorted(build.exported_symbols(lib.static))
         print(f"  {cc} ({lib.version})")
         for f in (lib.static, lib.shared):
-            print(f"    {f.relative_to(ROOT)}  {f.stat().st_size} bytes")
-        print(f"    headers {lib.include.relative_to(ROOT)}/; exported: {', '.join(syms)}")
+            print(f"    {f.relative_to(WORK)}  {f.stat().st_size} bytes")
+        print(f"    headers {lib.include.relative_to(WORK)}/; exported: {', '.join(syms)}")
     return 0
 
 

@@ -17,9 +17,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.generate import API_NAMES, GENERATED, ROOT, TARGETS
+from codegen.generate import API_NAMES, GENERATED, TARGETS, WORK, ensure_generated
 
-BUILD = ROOT / "build"
+BUILD = WORK / "build"
 LIB_NAME = "pneu3smc"
 COMPILERS = ("gcc", "clang")
 STRICT_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -140,6 +140,8 @@ def sources(src: Path = GENERATED) -> tuple[list[Path], list[Path]]:
     FileNotFoundError
         When one is missing (run ``make codegen``).
     """
+    if src == GENERATED:
+        ensure_generated()  # why: an installed copy renders its generated/ on first use
     units = [src / f"{t.prefix}.c" for t in TARGETS]
     headers = [src / f"{t.prefix}.h" for t in TARGETS]
     missing = [p for p in units + headers if not p.exists()]
@@ -228,6 +230,8 @@ def ensure_built(cc: str | None = None, src: Path = GENERATED) -> Library:
         The existing build when its stamp matches, else a fresh :func:`build_library`.
     """
     cc = cc or default_compiler()
+    if src == GENERATED:
+        ensure_generated()  # why: the stamp below reads the tree
     out = BUILD / cc
     stamp = out / "stamp"
     if stamp.exists() and stamp.read_text() == _stamp(cc, src) and (out / f"lib{LIB_NAME}.so").exists():

@@ -32,11 +32,15 @@ from codegen.c_text import banner, c_double, c_field, c_ptr, par_checks, par_def
 from codegen.kernels import CASADI_OPTIONS, KernelInfo  # noqa: F401  (re-exported)
 from codegen.layout import Field, Layout, layout  # noqa: F401  (Layout re-exported)
 from codegen.summary import baked_parameters, summary_text
-from design import control_law, signals, tunable
+from design import certificate, control_law, signals, tunable
 from design.params import Params
 
 ROOT = Path(__file__).resolve().parents[1]
-GENERATED = ROOT / "generated"
+# why: an installed wheel has the packages but not the repository's generated/ and build/; its outputs
+# then go under the current directory, and generated/ is rendered there on demand (ensure_generated).
+SOURCE_TREE = (ROOT / "pyproject.toml").is_file()
+WORK = ROOT if SOURCE_TREE else Path.cwd()
+GENERATED = ROOT / "generated" if SOURCE_TREE else WORK / "build" / "generated"
 TEMPLATES = Path(__file__).with_name("templates")
 SOURCE_MODULE = "design.control_law"
 
@@ -232,12 +236,17 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
     status_defines = "\n".join(f"#define {PU}_STATUS_{n[7:] if n.startswith('STATUS_') else n:<16} "
                                f"UINT32_C({v:#07x}) /* {c} */" for n, v, c in all_bits)
     cp, dom = params.controller, params.domain
+    band = certificate.model_band(params)
+    band_what = ("the domain" if params.certificate.model_band == "domain" else
+                 f"the certified sub-domain of the domain [{dom.p_min:g}, {dom.p_max:g}] Pa")
     consts = [
         ("TS", cp.Ts, "s", "sample period"),
         ("T_F_NOMINAL", cp.t_F, "s", "predefined convergence time of the nominal design"),
         ("T_F_MIN", cp.t_F_min, "s", "smallest t_F init accepts"),
         ("T_F_MAX", cp.t_F_max, "s", "largest t_F init accepts"),
         ("U_MAX", dom.u_max, "V", "|u| <= U_MAX"),
+        ("MODEL_P_MIN", band[0], "Pa", f"the model's pressures are clamped to [MODEL_P_MIN, MODEL_P_MAX]: {band_what}"),
+        ("MODEL_P_MAX", band[1], "Pa", f"Phi >= {params.certificate.phi_min:g} (m/s^3)/V is proved on that band"),
         ("K_CLAMP", cl.K_CLAMP, "samples", "the sample counter x.k stops here (exact in float too)"),
     ]
     vw = max(len(c_double(v)) for _, v, _, _ in consts)
@@ -409,3 +418,45 @@ def generate(params: Params, out_dir: Path = GENERATED) -> Generated:
     g = render(params)
     write_tree(g.files, out_dir)
     return g
+
+
+def installed_sources_digest() -> str:
+    """Digest of what a rendering depends on: the design and codegen sources, data files and versions.
+
+    Returns
+    -------
+    str
+        SHA-256 (hex) of the generator and CasADi versions and of every ``.py``, ``.toml`` and ``.in``
+        file of the design and codegen packages (name and bytes).
+    """
+    h = hashlib.sha256(f"{GENERATOR_VERSION} {ca.__version__}".encode())
+    for pkg in ("design", "codegen"):
+        for p in sorted((ROOT / pkg).rglob("*")):
+            if p.suffix in (".py", ".toml", ".in") and "__pycache__" not in p.parts:
+                h.update(p.relative_to(ROOT).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def ensure_generated() -> Path:
+    """The generated tree that builds compile (:data:`GENERATED`), rendered first in an installed copy.
+
+    In the source tree this is the committed generated/, returned untouched (``make codegen``
+    updates it). An installed copy (a wheel) has none: the tree is rendered from the installed
+    design and its default parameter file into build/generated/ under the current directory, and
+    again whenever :func:`installed_sources_digest` differs from the stamp written beside it.
+
+    Returns
+    -------
+    Path
+        :data:`GENERATED`.
+    """
+    if SOURCE_TREE:
+        return GENERATED
+    from design.params import DEFAULT_PATH, load
+
+    stamp = GENERATED.with_name(GENERATED.name + ".stamp")
+    key = installed_sources_digest()
+    if not (GENERATED.is_dir() and stamp.is_file() and stamp.read_text() == key):
+        generate(load(DEFAULT_PATH))
+        stamp.write_text(key)
+    return GENERATED

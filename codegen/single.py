@@ -27,7 +27,7 @@ from pathlib import Path
 
 from codegen import build, capi
 from codegen import generate as gen
-from codegen.cli import Parser
+from codegen.cli import Parser, output_dir
 from design import params as params_mod
 from design.params import Params
 
@@ -268,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         Exit code 0 (a failed compilation raises RuntimeError).
     """
     ap = Parser(prog="python -m codegen.single", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=FLOAT_DIR, help="output directory (default build/float)")
+    ap.add_argument("--out", type=output_dir, default=FLOAT_DIR, help="output directory (default build/float)")
     a = ap.parse_args(argv)
     fb = emit(out=a.out)
     print(f"wrote {fb.src}/ and {fb.shared.name} ({' '.join(FLOAT_FLAGS)})")

@@ -25,7 +25,7 @@ Units: pressures in Pa, v in m/s, y in m, Phi in (m/s^3)/V.
 
 References
 ----------
-.. [1] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3): relative degree 3 and Phi; the
+.. [1] docs/specification.md, section 3, eqs. (2)-(3): relative degree 3 and Phi; the
    certificate must say over which part of the domain Phi stays above a stated bound.
 .. [2] "Practical implementation of a new robust third order sliding mode controller for an
    electropneumatic actuator with predefined convergence time", eqs. (1)-(3) and the operating
@@ -36,7 +36,8 @@ References
 from __future__ import annotations
 
 import itertools
-from typing import Any
+import math
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -75,6 +76,7 @@ __all__ = [
     "interval_bound",
     "interval_eval",
     "mean_value_form",
+    "model_band",
 ]
 
 
@@ -91,14 +93,40 @@ def _u_free(terms: ActuatorTerms) -> bool:
     return all(free) and bool(ca.depends_on(e, u))
 
 
-def _initial_boxes(dom: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """n x n x n boxes over (p_N, p_P, y), the whole v range in each (Phi has no v)."""
-    pe = np.linspace(dom.p_min, dom.p_max, n + 1)
-    ye = np.linspace(-dom.y_max, dom.y_max, n + 1)
+def _initial_boxes(p_lo: float, p_hi: float, v_max: float, y_max: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """n x n x n boxes over (p_N, p_P, y) in [p_lo, p_hi]^2 x [-y_max, y_max], the whole v range in each
+    (Phi has no v)."""
+    pe = np.linspace(p_lo, p_hi, n + 1)
+    ye = np.linspace(-y_max, y_max, n + 1)
     idx = np.array(list(itertools.product(range(n), range(n), range(n)))).T
-    lo = np.vstack([pe[idx[0]], pe[idx[1]], np.full(idx.shape[1], -dom.v_max), ye[idx[2]]])
-    hi = np.vstack([pe[idx[0] + 1], pe[idx[1] + 1], np.full(idx.shape[1], dom.v_max), ye[idx[2] + 1]])
+    lo = np.vstack([pe[idx[0]], pe[idx[1]], np.full(idx.shape[1], -v_max), ye[idx[2]]])
+    hi = np.vstack([pe[idx[0] + 1], pe[idx[1] + 1], np.full(idx.shape[1], v_max), ye[idx[2] + 1]])
     return lo, hi
+
+
+BAND_STEP = 100.0  # Pa: a certified band is rounded inward to this (1 mbar), so the header's numbers read cleanly
+
+
+def _model_band(params: Params, phi_fns: list[ca.Function], box: dict[str, list[float]],
+                sub: dict[str, list[float]], domain_proved: bool) -> tuple[dict[str, list[float]], bool]:
+    """The band the step clamps its model to, and whether Phi >= phi_min is proved on all of it.
+
+    ``model_band = "domain"``: the domain, proved when every leaf of the domain's proof is. ``"certified"``:
+    the certified sub-box rounded inward to :data:`BAND_STEP`, proved again on its own boxes, so the claim
+    rests on a proof of that band and not on the trim's reasoning.
+    """
+    cert = params.certificate
+    if cert.model_band == "domain":
+        return box, domain_proved
+    if not sub:
+        return {}, False
+    lo = math.ceil(sub["p_N"][0] / BAND_STEP) * BAND_STEP
+    hi = math.floor(sub["p_N"][1] / BAND_STEP) * BAND_STEP
+    if lo >= hi:
+        return {}, False
+    band = {"p_N": [lo, hi], "p_P": [lo, hi], "v": box["v"], "y": box["y"]}
+    boxes = _initial_boxes(lo, hi, box["v"][1], box["y"][1], cert.boxes)
+    return band, all(bool(np.all(prove_lower_bound(f, *boxes, cert.phi_min)[3])) for f in phi_fns)
 
 
 def _state(x: np.ndarray) -> dict[str, float]:
@@ -122,7 +150,7 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3) (relative degree 3, Phi of eq. (3)).
+    .. [1] docs/specification.md, section 3, eqs. (2)-(3) (relative degree 3, Phi of eq. (3)).
     """
     terms = actuator_terms(params)
     m, nf = terms.model, terms.nf
@@ -141,12 +169,14 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
     PN, PP, Y = (a.ravel() for a in np.meshgrid(pg, pg, yg, indexing="ij"))
     X = np.vstack([PN, PP, np.zeros_like(PN), Y])
 
-    boxes0 = _initial_boxes(dom, cert.boxes)
+    boxes0 = _initial_boxes(dom.p_min, dom.p_max, dom.v_max, dom.y_max, cert.boxes)
     signs = []
+    phi_fns: list[ca.Function] = []
     unproved: list[tuple[np.ndarray, np.ndarray]] = []
     n_leaves = 0
     for s in (1, -1):
         phi_s = ca.Function("Phi_s", [m.x], [ca.simplify(ca.substitute(nf.Phi, m.su, ca.SX(s)))])
+        phi_fns.append(phi_s)
         vals = np.asarray(phi_s.map(X.shape[1])(X)).ravel()
         k = int(np.argmin(vals))
         leaves_lo, leaves_hi, b_lo, proved = prove_lower_bound(phi_s, *boxes0, cert.phi_min)
@@ -199,6 +229,9 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
     vol = sum(float(np.sum(np.prod((u_hi - u_lo)[[0, 1, 3]], axis=0))) for u_lo, u_hi in unproved)
     fraction = 1.0 - vol / (span * span * 2 * y_lim) / 2
 
+    symbolic_ok = (nf.r == 3 and lg_h_zero and lg_lfh_zero and not is_identically_zero(nf.lglf[2])
+                   and _u_free(terms))
+    band, band_proved = _model_band(params, phi_fns, box, sub, all(u_lo.shape[1] == 0 for u_lo, _ in unproved))
     ends = np.array([dom.p_min, dom.p_max])
     ch = characteristic(params, ends)
     truth = {"psi_pos_at_p_max": float(ch["psi_pos"][1]), "psi_neg_at_p_min": float(ch["psi_neg"][0])}
@@ -210,6 +243,9 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
         lg_lfh_zero=lg_lfh_zero,
         lglf2h_nonzero=not is_identically_zero(nf.lglf[2]),
         u_free_derivatives=_u_free(terms),
+        model_band=band,
+        model_band_source=cert.model_band,
+        passed=symbolic_ok and band_proved,
         phi_min_bound=cert.phi_min,
         signs=(signs[0], signs[1]),
         domain=box,
@@ -217,3 +253,40 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
         certified_fraction=fraction,
         boxes=n_leaves,
     )
+
+
+@lru_cache(maxsize=16)
+def _certified(params: Params) -> Certificate:
+    return certify(params)
+
+
+def model_band(params: Params) -> tuple[float, float]:
+    """The chamber-pressure band [Pa] the step clamps its model to (``[certificate] model_band``).
+
+    ``"domain"``: [domain.p_min, domain.p_max], with no proof run here (``verify`` and ``python -m codegen``
+    refuse a domain the certificate does not cover). ``"certified"``: the band :func:`certify` proves
+    Phi >= phi_min on (cached per parameter set).
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters (domain in Pa, ``[certificate]``).
+
+    Returns
+    -------
+    (float, float)
+        Lower and upper end of the band, Pa, the same for p_N and p_P.
+
+    Raises
+    ------
+    ValueError
+        With ``"certified"`` when no pressure band is certified.
+    """
+    if params.certificate.model_band == "domain":
+        return params.domain.p_min, params.domain.p_max
+    c = _certified(params)
+    if not c.passed:
+        raise ValueError(f"certificate.model_band = 'certified': no pressure band around the domain's centre has "
+                         f"Phi >= certificate.phi_min = {params.certificate.phi_min:g} (m/s^3)/V proved")
+    lo, hi = c.model_band["p_N"]
+    return lo, hi

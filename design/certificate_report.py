@@ -6,11 +6,12 @@ m/s, m, Phi in (m/s^3)/V (shown in bar and mm by :func:`format_certificate`).
 
 References
 ----------
-.. [1] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3).
+.. [1] docs/specification.md, section 3, eqs. (2)-(3).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -98,6 +99,14 @@ class Certificate:
         Fraction of the domain's volume covered by proved boxes, both signs (dimensionless, 0..1).
     boxes : int
         Leaf boxes of the proofs, both signs (dimensionless).
+    model_band : dict of str to list of float
+        The box the step clamps its model to (keys and units of ``domain``): the domain, or with
+        ``model_band_source = "certified"`` the certified pressure band; empty when none is certified.
+    model_band_source : str
+        ``"domain"`` or ``"certified"`` (``[certificate] model_band``).
+    passed : bool
+        The verdict: relative degree 3 shown symbolically and Phi >= ``phi_min_bound`` proved on all of
+        ``model_band``, both signs.
     """
 
     relative_degree: int
@@ -112,6 +121,9 @@ class Certificate:
     certified_subdomain: dict[str, list[float]]
     certified_fraction: float
     boxes: int
+    model_band: dict[str, list[float]]
+    model_band_source: str
+    passed: bool
 
     def as_json(self) -> dict[str, Any]:
         """The certificate as a JSON-ready dict.
@@ -153,6 +165,10 @@ class Certificate:
             "certified_subdomain": self.certified_subdomain,
             "certified_fraction": self.certified_fraction,
             "interval_boxes": self.boxes,
+            "model_band": self.model_band,
+            "model_band_source": self.model_band_source,
+            "passed": self.passed,
+            "verdict": verdict(self),
             "domain": self.domain,
             "truth_psi_at_ends": self.truth_psi_at_ends,
             "units": {"p_N": "Pa", "p_P": "Pa", "v": "m/s", "y": "m", "Phi": "(m/s^3)/V"},
@@ -208,6 +224,74 @@ def format_certificate(c: Certificate) -> str:
     lines.append(f"  ISO 6358 bench valve: psi(p_max, +) = {t['psi_pos_at_p_max']:.3g}, psi(p_min, -) = "
                  f"{t['psi_neg_at_p_min']:.3g} kg/(s V): the true Phi vanishes at those corners; the fitted "
                  "polynomials do not reach 0 there")
-    lines.append(f"  certified boxes: {100 * c.certified_fraction:.1f} % of the domain "
+    lines.append(f"  certified boxes: {percent_floor(c.certified_fraction)} of the domain "
                  f"(Phi >= {c.phi_min_bound:g}, both signs)")
+    lines.append("  model band (the step clamps its model's pressures to it): " + _band_text(c))
+    lines.append(verdict(c))
     return "\n".join(lines)
+
+
+def percent_floor(fraction: float) -> str:
+    """A fraction as a percentage rounded down, so that anything short of all never reads as 100 %.
+
+    Parameters
+    ----------
+    fraction : float
+        Between 0 and 1 (dimensionless).
+
+    Returns
+    -------
+    str
+        ``"100 %"`` only for 1 exactly; otherwise three decimals rounded down and the part not covered,
+        e.g. ``"99.994 % (0.0058 % not proved)"``.
+    """
+    if fraction >= 1.0:
+        return "100 %"
+    return f"{math.floor(fraction * 1e5) / 1e3:.3f} % ({100 * (1 - fraction):.3g} % not proved)"
+
+
+def _band_text(c: Certificate) -> str:
+    bar = 1e5
+    if not c.model_band:
+        return "none certified"
+    b = c.model_band
+    what = "the domain" if c.model_band_source == "domain" else "the certified sub-domain ([certificate] model_band)"
+    return (f"p_N, p_P in [{b['p_N'][0] / bar:.5g}, {b['p_N'][1] / bar:.5g}] bar, |y| <= {b['y'][1] * 1e3:g} mm "
+            f"({what})")
+
+
+def verdict(c: Certificate) -> str:
+    """One line: PASS, or FAIL with the bound, the minimum and where it is taken.
+
+    Parameters
+    ----------
+    c : Certificate
+        The certificate.
+
+    Returns
+    -------
+    str
+        ``"PASS: ..."`` or ``"FAIL: ..."``; pressures in bar, y in mm, Phi in (m/s^3)/V.
+    """
+    bar = 1e5
+    symbolic = c.relative_degree == 3 and c.lg_h_zero and c.lg_lfh_zero and c.lglf2h_nonzero \
+        and c.u_free_derivatives
+    if c.passed:
+        return (f"PASS: relative degree 3, and Phi >= {c.phi_min_bound:g} (m/s^3)/V proved on the model band "
+                f"{_band_text(c)}")
+    if not symbolic:
+        return f"FAIL: the relative degree is not shown to be 3 (r = {c.relative_degree})"
+    if not c.model_band:
+        return (f"FAIL: certificate.model_band = 'certified', but no pressure band around the domain's centre has "
+                f"Phi >= {c.phi_min_bound:g} (m/s^3)/V proved")
+    worst = min(c.signs, key=lambda s: s.min_upper)
+    pt = worst.min_upper_point
+    fix = (f"; it is proved on p_N, p_P in [{c.certified_subdomain['p_N'][0] / bar:.5g}, "
+           f"{c.certified_subdomain['p_N'][1] / bar:.5g}] bar: set [certificate] model_band = \"certified\" to "
+           "clamp the model there" if c.certified_subdomain and c.model_band_source == "domain" else "")
+    return (f"FAIL: Phi >= {c.phi_min_bound:g} (m/s^3)/V is not proved on the model band {_band_text(c)}: "
+            f"min Phi in [{worst.interval_min:.4f}, {worst.min_upper:.4f}] (sign u = {worst.sign:+d}), "
+            f"Phi = {worst.min_upper:.4f} at p_N = {pt['p_N'] / bar:.3f} bar, p_P = {pt['p_P'] / bar:.3f} bar, "
+            f"y = {pt['y'] * 1e3:+.2f} mm{fix}"
+            + ("" if worst.min_converged else " (the bracket did not converge: the branch and bound stopped at its box "
+               "budget; check the plant's units)"))

@@ -70,7 +70,7 @@ class ActuatorTerms:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 3, eq. (3).
+    .. [1] docs/specification.md, section 3, eq. (3).
     """
 
     model: ControlAffine
@@ -139,7 +139,7 @@ def actuator_terms(params: Params, decomposition: str = "model") -> ActuatorTerm
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3).
+    .. [1] docs/specification.md, section 3, eqs. (2)-(3).
     .. [2] The paper, eq. (3).
     """
     if decomposition not in DECOMPOSITIONS:

@@ -186,6 +186,9 @@ def _scale(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 MIN_TOL = 1e-3  # (m/s^3)/V: the bracket [L, U] of min Phi is refined until U - L <= MIN_TOL (~1e-5 relative)
 MIN_MAX_DEPTH = 40  # bisection rounds of bound_minimum before it gives up (reported as converged = False)
+# Open boxes after a bisection round beyond which a branch and bound stops splitting (bounds stay certified,
+# only looser). It bounds the run time: a unit slip (V0 in cm^3) made the proof split every box 14 times.
+MAX_OPEN_BOXES = 65_536
 
 
 @dataclass(frozen=True)
@@ -250,8 +253,9 @@ def bound_minimum(f: ca.Function, lo: np.ndarray, hi: np.ndarray, tol: float = M
         Extra candidate points (n_inputs, k) for U, e.g. a grid minimiser, in each input's unit; they
         must lie in the domain.
     max_depth : int
-        Bisection rounds (dimensionless) before giving up; then L is the smallest lower end over all leaves
-        (still certified) and ``converged`` tells whether U - L <= tol.
+        Bisection rounds (dimensionless) before giving up, or the round after more than
+        :data:`MAX_OPEN_BOXES` boxes were open; then L is the smallest lower end over all leaves (still
+        certified) and ``converged`` tells whether U - L <= tol.
 
     Returns
     -------
@@ -303,6 +307,8 @@ def bound_minimum(f: ca.Function, lo: np.ndarray, hi: np.ndarray, tol: float = M
         if lo.shape[1] == 0:
             break
         lo, hi = _bisect(lo, hi, scale, dims)
+        if lo.shape[1] > MAX_OPEN_BOXES:
+            max_depth = depth + 1  # close everything next round
     return MinimumBound(lower=lower, upper=upper, tol=tol, converged=upper - lower <= tol, boxes=boxes,
                         lower_box=lower_box, upper_point=upper_point)
 
@@ -312,7 +318,7 @@ MAX_DEPTH = 14  # bisections of a starting box before it is declared not proved
 
 def prove_lower_bound(f: ca.Function, lo: np.ndarray, hi: np.ndarray, bound: float
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Bisect boxes until each is proved f >= bound or MAX_DEPTH is reached.
+    """Bisect boxes until each is proved f >= bound, MAX_DEPTH is reached or MAX_OPEN_BOXES are open.
 
     A box is proved once the lower end of :func:`interval_bound` on it is >= ``bound``; it is
     then not split further, so the leaves' lower ends show the proof's margin, not the minimum.
@@ -333,7 +339,8 @@ def prove_lower_bound(f: ca.Function, lo: np.ndarray, hi: np.ndarray, bound: flo
     lower : numpy.ndarray
         Certified lower end of f on each leaf, in [f].
     proved : numpy.ndarray of bool
-        Whether ``lower >= bound`` on the leaf (False only for leaves at MAX_DEPTH).
+        Whether ``lower >= bound`` on the leaf (False only for leaves at MAX_DEPTH, or of the round where
+        more than :data:`MAX_OPEN_BOXES` boxes were open).
 
     References
     ----------
@@ -344,10 +351,11 @@ def prove_lower_bound(f: ca.Function, lo: np.ndarray, hi: np.ndarray, bound: flo
     dims = _split_dims(f)
     scale = _scale(lo, hi)
     done_lo, done_hi, done_lb, done_ok = [], [], [], []
+    last_depth = MAX_DEPTH
     for depth in range(MAX_DEPTH + 1):
         lb, _ = interval_bound(f, list(lo), list(hi), grad)
         ok = lb >= bound
-        last = depth == MAX_DEPTH
+        last = depth == last_depth
         keep = ok | last
         done_lo.append(lo[:, keep])
         done_hi.append(hi[:, keep])
@@ -357,4 +365,6 @@ def prove_lower_bound(f: ca.Function, lo: np.ndarray, hi: np.ndarray, bound: flo
         if lo.shape[1] == 0:
             break
         lo, hi = _bisect(lo, hi, scale, dims)
+        if lo.shape[1] > MAX_OPEN_BOXES:
+            last_depth = depth + 1
     return np.hstack(done_lo), np.hstack(done_hi), np.concatenate(done_lb), np.concatenate(done_ok)

@@ -318,7 +318,7 @@ def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Esti
     ----------
     .. [1] A. Levant, M. Livne, "Globally convergent differentiators with variable gains",
        Int. J. Control 91(9), 2018 ("levant").
-    .. [2] ../shared/spec/model-and-control.md, section 8 (the order-2 differentiator and its
+    .. [2] docs/specification.md, section 8 (the order-2 differentiator and its
        gains lambda = (2, 2.12, 1.1)).
     """
     if kind == "measured":

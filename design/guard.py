@@ -235,7 +235,8 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX, g: Any = None) -> Guard:
 
 def model_point(params: Params, x: ca.SX) -> ca.SX:
     """The plant state where the step evaluates its model: x = [p_N, p_P, v, y] with the
-    pressures clamped to [domain.p_min, domain.p_max] [Pa] and y to [-domain.y_max, domain.y_max] [m].
+    pressures clamped to the model band (``design.certificate.model_band``: [domain.p_min, domain.p_max]
+    [Pa], or the certified sub-band) and y to [-domain.y_max, domain.y_max] [m].
 
     The certificate (``design.certificate``) bounds Phi from below on that box, so the clamp
     carries the bound to every input the guard accepts. v is left as estimated: Phi does not
@@ -255,13 +256,15 @@ def model_point(params: Params, x: ca.SX) -> ca.SX:
 
     References
     ----------
-    .. [1] The paper, eqs. (1), (3); ../shared/spec/model-and-control.md, sections 2-3
+    .. [1] The paper, eqs. (1), (3); docs/specification.md, sections 2-3
        (operating domain, Phi and the relative-degree certificate).
     """
+    from design.certificate import model_band  # the certificate decides the band; it does not import the guard
+
     dom = params.domain
+    p_lo, p_hi = model_band(params)
 
     def clip(v: ca.SX, lo: float, hi: float) -> ca.SX:
         return ca.fmin(ca.fmax(v, lo), hi)
 
-    return ca.vertcat(clip(x[0], dom.p_min, dom.p_max), clip(x[1], dom.p_min, dom.p_max), x[2],
-                      clip(x[3], -dom.y_max, dom.y_max))
+    return ca.vertcat(clip(x[0], p_lo, p_hi), clip(x[1], p_lo, p_hi), x[2], clip(x[3], -dom.y_max, dom.y_max))

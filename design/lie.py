@@ -26,7 +26,7 @@ References
 ----------
 .. [1] A. Isidori, *Nonlinear Control Systems*, 3rd ed., Springer, 1995, section 4.1
    (relative degree and normal form).
-.. [2] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3): the actuator's relative
+.. [2] docs/specification.md, section 3, eqs. (2)-(3): the actuator's relative
    degree 3 and :math:`\\sigma''' = \\Psi + \\Lambda + \\Phi u`.
 """
 

@@ -16,7 +16,7 @@ References
 ----------
 .. [1] A. Isidori, *Nonlinear Control Systems*, 3rd ed., Springer, 1995, section 4.1
    (Lie derivative, relative degree).
-.. [2] ../shared/spec/model-and-control.md, section 3, eqs. (2)-(3) (relative degree 3 of the actuator).
+.. [2] docs/specification.md, section 3, eqs. (2)-(3) (relative degree 3 of the actuator).
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def relative_degree(f: ca.SX, g: ca.SX, h: ca.SX, x: ca.SX, max_order: int | Non
     References
     ----------
     .. [1] A. Isidori, *Nonlinear Control Systems*, 3rd ed., Springer, 1995, section 4.1.
-    .. [2] ../shared/spec/model-and-control.md, section 3 (r = 3 for the actuator, eqs. (2)-(3)).
+    .. [2] docs/specification.md, section 3 (r = 3 for the actuator, eqs. (2)-(3)).
     """
     n = x.numel()
     max_order = n if max_order is None else max_order

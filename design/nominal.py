@@ -29,7 +29,7 @@ delta(0), which several of them return, has r entries; B^T delta (its last) is i
 
 References
 ----------
-.. [1] The paper, eq. (14); ../shared/spec/model-and-control.md, section 5 (continuous
+.. [1] The paper, eq. (14); docs/specification.md, section 5 (continuous
    design) and section 7 (sampled design).
 .. [2] C. F. Van Loan, "Computing integrals involving the matrix exponential",
    IEEE TAC 23(3), 1978.
@@ -86,7 +86,7 @@ def chain(r: int, Q: np.ndarray | None = None) -> Chain:
 
     References
     ----------
-    .. [1] The paper, eq. (14); ../shared/spec/model-and-control.md, section 5.
+    .. [1] The paper, eq. (14); docs/specification.md, section 5.
     """
     if r < 1:
         raise ValueError(f"r = {r}: allowed range is r >= 1")

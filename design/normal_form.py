@@ -22,7 +22,7 @@ actuator (h = y, r = 3, u in V) m/s^3 and (m/s^3)/V, the paper's eq. (3).
 References
 ----------
 .. [1] A. Isidori, *Nonlinear Control Systems*, 3rd ed., Springer, 1995, section 4.1 (normal form).
-.. [2] ../shared/spec/model-and-control.md, section 3, eq. (3).
+.. [2] docs/specification.md, section 3, eq. (3).
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def normal_form(f: ca.SX, g: ca.SX, h: ca.SX, x: ca.SX, d: ca.SX | None = None) 
     References
     ----------
     .. [1] A. Isidori, *Nonlinear Control Systems*, 3rd ed., Springer, 1995, section 4.1.
-    .. [2] ../shared/spec/model-and-control.md, section 3, eq. (3): Phi, Psi, Lambda of the actuator.
+    .. [2] docs/specification.md, section 3, eq. (3): Phi, Psi, Lambda of the actuator.
     """
     r = relative_degree(f, g, h, x)
     lf = tuple(lie_k(h, f, x, k) for k in range(r + 1))

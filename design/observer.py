@@ -48,7 +48,7 @@ class GainCheck:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
 
     k1: float
@@ -74,7 +74,7 @@ class GainCheck:
 
         References
         ----------
-        .. [1] The paper, eq. (13); ../shared/spec/model-and-control.md, section 6.
+        .. [1] The paper, eq. (13); docs/specification.md, section 6.
         """
         return (f"super-twisting gains k1 = {self.k1:g}, k2 = {self.k2:g} against rho = {self.rho:g} m/s^4: "
                 f"k2 > rho {'holds' if self.k2_ok else 'FAILS'}; k1 > 1.4 sqrt(k2 + rho) = {self.k1_required:.4g} "
@@ -105,7 +105,7 @@ def check_gains(k1: float, k2: float, rho: float) -> GainCheck:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
     for name, v in (("k1", k1), ("k2", k2), ("rho", rho)):
         if not math.isfinite(v) or v < 0:
@@ -119,7 +119,7 @@ class GainConditionWarning(UserWarning):
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
 
 
@@ -144,7 +144,7 @@ def enforce_gains(k1: float, k2: float, rho: float, strict: bool = False) -> Gai
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
     chk = check_gains(k1, k2, rho)
     if not chk.ok:
@@ -181,7 +181,7 @@ def design_gains(rho: float, margin: float = 1.5) -> tuple[float, float]:
     ----------
     .. [1] A. Levant, "Sliding order and sliding accuracy in sliding mode control",
        Int. J. Control 58(6):1247-1263, 1993 (super-twisting gains k1 = 1.5 sqrt(L), k2 = 1.1 L).
-    .. [2] ../shared/spec/model-and-control.md, section 6, eq. (13).
+    .. [2] docs/specification.md, section 6, eq. (13).
     """
     if not math.isfinite(rho) or rho <= 0:
         raise ValueError(f"rho = {rho!r} m/s^4: allowed range is (0, inf)")
@@ -213,7 +213,7 @@ def measure_rho(t: np.ndarray, Lambda: np.ndarray) -> float:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
     t = np.asarray(t, dtype=float)
     Lambda = np.asarray(Lambda, dtype=float)
@@ -239,7 +239,7 @@ class Correction:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
 
     e: ca.SX
@@ -286,7 +286,7 @@ def correct(s: ca.SX, s_prior: ca.SX, v1: ca.SX, k1: float, k2: float, Ts: float
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (9)-(11).
+    .. [1] docs/specification.md, section 6, eqs. (9)-(11).
     .. [2] B. Brogliato, A. Polyakov and D. Efimov, "The implicit discretization of the
        super-twisting sliding-mode control algorithm", IEEE Trans. Autom. Control 65(8):3707-3713, 2020.
     """
@@ -331,7 +331,7 @@ def predict(c: Correction, u_tilde_applied: ca.SX, k2: float, Ts: float, scheme:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 6, eqs. (8)-(13), (15).
+    .. [1] docs/specification.md, section 6, eqs. (8)-(13), (15).
     """
     if scheme == "explicit":
         return c.s_hat + Ts * (u_tilde_applied + c.z), c.v1 + Ts * k2 * ca.sign(c.e)

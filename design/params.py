@@ -21,6 +21,7 @@ from typing import Any
 from design.params_schema import (
     INF,
     T_F_VERIFIED,
+    V0_LENGTH_STROKES,
     Certificate,
     Controller,
     Domain,
@@ -67,7 +68,8 @@ def _check_number(name: str, value: Any, meta: dict[str, Any]) -> float:
     bad = not math.isfinite(v) or v > hi or (v <= lo if lo_open else v < lo)
     if bad:
         left = "(" if lo_open else "["
-        raise ValueError(f"{name} = {value!r} {meta['unit']}: allowed range is {left}{lo:g}, {hi:g}]")
+        hint = f" ({meta['hint']})" if meta.get("hint") else ""
+        raise ValueError(f"{name} = {value!r} {meta['unit']}: allowed range is {left}{lo:g}, {hi:g}]{hint}")
     return v
 
 
@@ -82,6 +84,9 @@ def _build(cls: type, table: Any, prefix: str) -> Any:
     kwargs: dict[str, Any] = {}
     for f in fields(cls):
         name = f"{prefix}.{f.name}"
+        if f.name not in table and "default" in f.metadata:
+            kwargs[f.name] = f.metadata["default"]
+            continue
         if f.name not in table:
             raise ValueError(f"{name}: missing key ({f.metadata.get('unit', '')})")
         value = table[f.name]
@@ -110,10 +115,12 @@ def _cross_checks(p: Params) -> None:
     d, pl, c, v = p.domain, p.plant, p.controller, p.valve
     if d.p_min >= d.p_max:
         raise ValueError(f"domain.p_min = {d.p_min!r} Pa: must be below domain.p_max = {d.p_max!r} Pa")
-    if pl.V0 <= pl.S * d.y_max:
+    length = pl.V0 / pl.S
+    if not d.y_max < length <= V0_LENGTH_STROKES * d.y_max:
         raise ValueError(
-            f"plant.V0 = {pl.V0!r} m^3: must exceed plant.S * domain.y_max = {pl.S * d.y_max!r} m^3 "
-            "so both chamber volumes stay positive over the stroke"
+            f"plant.V0 = {pl.V0!r} m^3: V0 / S = {length:.4g} m (the half-chamber length at mid-stroke) must lie in "
+            f"(domain.y_max, {V0_LENGTH_STROKES:g} domain.y_max] = ({d.y_max:g}, {V0_LENGTH_STROKES * d.y_max:g}] m "
+            f"for plant.S = {pl.S!r} m^2; check the units (m^3, m^2)"
         )
     if not d.y_max <= pl.y_stop < pl.V0 / pl.S:
         raise ValueError(f"plant.y_stop = {pl.y_stop!r} m: allowed range is [domain.y_max, plant.V0 / plant.S) "
@@ -130,6 +137,19 @@ def _cross_checks(p: Params) -> None:
             f"controller.t_F = {c.t_F!r} s: allowed range is [controller.t_F_min, controller.t_F_max]"
             f" = [{c.t_F_min:g}, {c.t_F_max:g}]"
         )
+    if c.gain_condition == "enforce":
+        from design.observer import check_gains  # eq. (13) is written once, in the observer
+
+        chk = check_gains(c.k1, c.k2, c.rho)
+        if not chk.k2_ok:
+            raise ValueError(f"controller.k2 = {c.k2!r} m/s^4: eq. (13) needs k2 > controller.rho = {c.rho!r} m/s^4 "
+                             "(or controller.gain_condition = \"waive\")")
+        if not chk.k1_ok:
+            raise ValueError(f"controller.k1 = {c.k1!r} (m/s^3)/(m/s^2)^(1/2): eq. (13) needs k1 > 1.4 sqrt(k2 + rho) "
+                             f"= {chk.k1_required:.6g} (or controller.gain_condition = \"waive\")")
+    if p.certificate.phi_min < c.phi_floor:
+        raise ValueError(f"certificate.phi_min = {p.certificate.phi_min!r} (m/s^3)/V: must be >= controller.phi_floor "
+                         f"= {c.phi_floor!r} (m/s^3)/V, the smallest Phi the law divides by")
     rec = p.recovery
     if rec.k_a <= rec.k_p:
         raise ValueError(f"recovery.k_a = {rec.k_a!r} 1/s: must exceed recovery.k_p = {rec.k_p!r} 1/s "

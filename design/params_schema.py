@@ -7,9 +7,9 @@ argument is in bar).
 
 References
 ----------
-.. [1] ../shared/spec/model-and-control.md, section 2 (Table I, operating domain) and sections 5-7
+.. [1] docs/specification.md, section 2 (Table I, operating domain) and sections 5-7
    (controller constants).
-.. [2] ../shared/spec/valve-model.md (bench valve, flow polynomials).
+.. [2] docs/valve-model.md (bench valve, flow polynomials).
 """
 
 from __future__ import annotations
@@ -25,10 +25,19 @@ INF = math.inf
 # profile (tests/test_model_domain.py); below 10 ms the plan's Gramian is near singular.
 T_F_VERIFIED = (0.01, 10.0)
 
+# Upper ends of the plant's physical ranges, in the units of [plant]: a 1000 kg carriage, a 0.1 m^2
+# piston (357 mm bore), a 100 L half-chamber. A value beyond is a unit slip (340 for 340e-6 m^3).
+PHYSICAL = {"M": 1.0e3, "S": 0.1, "V0": 0.1}
+# V0 / S is the half-chamber's length at mid-stroke: more than the stroke y_max, and not more than this many
+# strokes (dead volume and hoses included).
+V0_LENGTH_STROKES = 10.0
+UNIT_HINT = "a physical range: is the value in the unit shown?"
 
-def _f(unit: str, lo: float = -INF, hi: float = INF, *, lo_open: bool = False, doc: str = "") -> Any:
-    """Field with unit, allowed range ``[lo, hi]`` (``(lo, hi]`` if lo_open) and meaning ``doc``."""
-    return field(metadata={"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc})
+
+def _f(unit: str, lo: float = -INF, hi: float = INF, *, lo_open: bool = False, doc: str = "", hint: str = "") -> Any:
+    """Field with unit, allowed range ``[lo, hi]`` (``(lo, hi]`` if lo_open), meaning ``doc`` and a ``hint``
+    the range error adds."""
+    return field(metadata={"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc, "hint": hint})
 
 
 def _pos(unit: str, doc: str) -> Any:
@@ -36,14 +45,18 @@ def _pos(unit: str, doc: str) -> Any:
     return _f(unit, 0.0, lo_open=True, doc=doc)
 
 
-def _choice(choices: tuple[str, ...], doc: str) -> Any:
-    """Field whose value is one of ``choices`` (no unit)."""
-    return field(metadata={"unit": "", "choices": choices, "doc": doc})
+def _choice(choices: tuple[str, ...], doc: str, default: str | None = None) -> Any:
+    """Field whose value is one of ``choices`` (no unit); with ``default``, the key may be left out of the file."""
+    meta: dict[str, Any] = {"unit": "", "choices": choices, "doc": doc}
+    if default is not None:
+        meta["default"] = default
+    return field(metadata=meta)
 
 
 def _range(m: Any) -> str:
     if "choices" in m:
-        return "one of " + ", ".join(repr(c) for c in m["choices"])
+        dflt = f" (default {m['default']!r})" if "default" in m else ""
+        return "one of " + ", ".join(repr(c) for c in m["choices"]) + dflt
     if "lo" not in m:
         return ""
     return f"{'(' if m['lo_open'] else '['}{m['lo']:g}, {m['hi']:g}]"
@@ -71,16 +84,16 @@ class Plant:
 
     References
     ----------
-    .. [1] The paper, Table I; ../shared/spec/model-and-control.md, section 2, Table I.
+    .. [1] The paper, Table I; docs/specification.md, section 2, Table I.
     """
 
     b_v: float = _f("N/(m/s)", 0.0, doc="viscous friction coefficient")
     k: float = _f("1", 1.0, 1.67, doc="polytropic constant")
     r: float = _pos("J/(kg K)", "perfect gas constant")
     T: float = _pos("K", "supply temperature")
-    M: float = _pos("kg", "moving mass")
-    S: float = _pos("m^2", "piston surface")
-    V0: float = _pos("m^3", "half-cylinder volume")
+    M: float = _f("kg", 0.0, PHYSICAL["M"], lo_open=True, hint=UNIT_HINT, doc="moving mass")
+    S: float = _f("m^2", 0.0, PHYSICAL["S"], lo_open=True, hint=UNIT_HINT, doc="piston surface")
+    V0: float = _f("m^3", 0.0, PHYSICAL["V0"], lo_open=True, hint=UNIT_HINT, doc="half-cylinder volume")
     F_max: float = _pos("N", "maximum force of the main actuator")
     y_stop: float = _pos("m", "end stops of the simulated bench (truth only)")
     k_stop: float = _f("N/m", 0.0, doc="end-stop stiffness (truth only)")
@@ -94,7 +107,7 @@ class Domain:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 2, "Operating domain (constraints)".
+    .. [1] docs/specification.md, section 2, "Operating domain (constraints)".
     """
 
     y_max: float = _pos("m", "stroke bound, |y| < y_max")
@@ -111,7 +124,7 @@ class Valve:
 
     References
     ----------
-    .. [1] ../shared/spec/valve-model.md, "The bench valve (truth): ISO 6358 orifices".
+    .. [1] docs/valve-model.md, "The bench valve (truth): ISO 6358 orifices".
     .. [2] ISO 6358-1:2013, *Pneumatic fluid power -- Determination of flow-rate characteristics
        of components using compressible fluids*.
     """
@@ -132,7 +145,7 @@ class Controller:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, sections 5-7: eq. (14) (t_F, Q), eqs. (11), (13)
+    .. [1] docs/specification.md, sections 5-7: eq. (14) (t_F, Q), eqs. (11), (13)
        (k1, k2, rho), the 1 ms discrete controller (Ts).
     """
 
@@ -149,6 +162,8 @@ class Controller:
     K_ism: float = _pos("m/s^3", "switching gain of the reference [18] controller")
     phi_floor: float = _pos("(m/s^3)/V", "smallest Phi the law divides by")
     decomposition: str = _choice(("model", "acceleration"), "what Psi contains (eq. (3) or a)")
+    gain_condition: str = _choice(("enforce", "waive"), "eq. (13) on k1, k2, rho: a load error unless waived",
+                                  default="enforce")
 
 
 @_documented
@@ -221,6 +236,8 @@ class Certificate:
     phi_min: float = _pos("(m/s^3)/V", "bound the certificate proves Phi stays above")
     grid: int = _f("1", 3, 401, doc="points per axis of the sampling check")
     boxes: int = _f("1", 2, 400, doc="starting boxes per axis (p_N, p_P, y) of the interval proof")
+    model_band: str = _choice(("domain", "certified"), "pressure band the step clamps its model to: the domain "
+                              "(the proof must cover it) or the certified sub-domain", default="domain")
 
 
 @_documented

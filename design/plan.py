@@ -8,7 +8,7 @@ says.
 
 References
 ----------
-.. [1] The paper, eq. (14); ../shared/spec/model-and-control.md, section 7 (sampled design).
+.. [1] The paper, eq. (14); docs/specification.md, section 7 (sampled design).
 .. [2] C. F. Van Loan, "Computing integrals involving the matrix exponential",
    IEEE TAC 23(3), 1978.
 """

@@ -46,7 +46,7 @@ class ControlAffine:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1) (control-affine form).
+    .. [1] docs/specification.md, section 2, eq. (1) (control-affine form).
     """
 
     x: ca.SX
@@ -76,8 +76,8 @@ def psi_of_sign(params: Params, p: ca.SX, s: ca.SX) -> ca.SX:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 2 (q(p, w) = phi(p) + psi(p, sign w) w);
-       ../shared/spec/valve-model.md.
+    .. [1] docs/specification.md, section 2 (q(p, w) = phi(p) + psi(p, sign w) w);
+       docs/valve-model.md.
     """
     fit = fit_of(params)
     return 0.5 * (1 + s) * polyval(fit.psi_pos, p) + 0.5 * (1 - s) * polyval(fit.psi_neg, p)
@@ -100,7 +100,7 @@ def volumes(params: Params, y: ca.SX) -> tuple[ca.SX, ca.SX]:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1).
+    .. [1] docs/specification.md, section 2, eq. (1).
     """
     pl = params.plant
     return pl.V0 + pl.S * y, pl.V0 - pl.S * y
@@ -122,7 +122,7 @@ def actuator(params: Params) -> ControlAffine:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1) and Table I.
+    .. [1] docs/specification.md, section 2, eq. (1) and Table I.
     .. [2] The paper, eq. (1) and Table I.
     """
     pl = params.plant
@@ -185,8 +185,8 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, section 2, eq. (1).
-    .. [2] ../shared/spec/valve-model.md (ISO 6358 bench valve).
+    .. [1] docs/specification.md, section 2, eq. (1).
+    .. [2] docs/valve-model.md (ISO 6358 bench valve).
     """
     sp = dict(spread or {})
     unknown = sorted(set(sp) - {"M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale"})

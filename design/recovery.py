@@ -54,7 +54,7 @@ def recovery_control(rec: Recovery, xs: ca.SX) -> ca.SX:
 
     References
     ----------
-    .. [1] ../shared/spec/model-and-control.md, sections 4-5, eq. (6) (the triple integrator
+    .. [1] docs/specification.md, sections 4-5, eq. (6) (the triple integrator
        x_s = [sigma, sigma', sigma'']).
     """
     v_cmd = -_sat(rec.k_p * xs[0], rec.v_lim)

@@ -15,12 +15,14 @@ References
 ----------
 .. [1] ISO 6358-1:2013, *Pneumatic fluid power -- Determination of flow-rate characteristics of
    components using compressible fluids*, part 1 (sonic conductance C, critical pressure ratio b).
-.. [2] ``../shared/spec/valve-model.md``: the bench valve and its 5th-order fit.
+.. [2] ``docs/valve-model.md``: the bench valve and its 5th-order fit.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from fractions import Fraction
 from functools import lru_cache
 
 import casadi as ca
@@ -90,7 +92,7 @@ def bench_flow(valve: Valve, T: float, u_max: float, p: ca.SX, w: ca.SX) -> ca.S
 
     References
     ----------
-    .. [1] ``../shared/spec/valve-model.md``, "ISO 6358 orifices" and "bench valve".
+    .. [1] ``docs/valve-model.md``, "ISO 6358 orifices" and "bench valve".
     """
     w = ca.fmin(ca.fmax(w, -u_max), u_max)  # the spool saturates mechanically
     q_in = orifice(valve, T, valve.p_s, p)
@@ -147,7 +149,7 @@ def characteristic(params: Params, p: np.ndarray) -> dict[str, np.ndarray]:
 
     References
     ----------
-    .. [1] ``../shared/spec/valve-model.md``: q(p, w) = phi(p) + psi(p, sign w) w.
+    .. [1] ``docs/valve-model.md``: q(p, w) = phi(p) + psi(p, sign w) w.
     """
     um = params.domain.u_max
     q0 = bench_flow_numeric(params, p, 0.0)
@@ -189,37 +191,84 @@ class FitResult:
 
 def _residual(res: np.ndarray, truth: np.ndarray) -> Residual:
     # Relative figures are normalised by the characteristic's own scale:
-    # phi and psi(+) cross zero, so a pointwise ratio is meaningless there.
-    rms = float(np.sqrt(np.mean(res**2)))
+    # phi and psi(+) cross zero, so a pointwise ratio is meaningless there. fsum: exactly rounded sums, the
+    # same on every machine.
+    rms = math.sqrt(math.fsum(float(r) ** 2 for r in res) / res.size)
+    scale = math.sqrt(math.fsum(float(q) ** 2 for q in truth) / truth.size)
     return Residual(
         max_abs=float(np.max(np.abs(res))),
         rms_abs=rms,
         max_rel=float(np.max(np.abs(res)) / np.max(np.abs(truth))),
-        rms_rel=rms / float(np.sqrt(np.mean(truth**2))),
+        rms_rel=rms / scale,
     )
 
 
+def _exact_lstsq(x: np.ndarray, q: np.ndarray, order: int) -> np.ndarray:
+    """Least-squares polynomial coefficients (ascending) solved in exact rational arithmetic.
+
+    The normal equations of the float data are formed and solved without rounding, and the exact
+    minimiser is rounded once to double: the coefficients do not depend on the machine's BLAS or LAPACK,
+    whose blocking and SIMD paths change the last digits (and so the bytes of generated/).
+    """
+    xs = [Fraction(float(v)) for v in x]
+    qs = [Fraction(float(v)) for v in q]
+    n = order + 1
+    powers = [[Fraction(1)] * len(xs)]
+    for _ in range(2 * order):
+        powers.append([a * b for a, b in zip(powers[-1], xs, strict=True)])
+    moments = [sum(col, Fraction(0)) for col in powers]
+    A = [[moments[i + j] for j in range(n)] + [sum((a * b for a, b in zip(powers[i], qs, strict=True)), Fraction(0))]
+         for i in range(n)]
+    for k in range(n):  # Gauss-Jordan; the Gram matrix is positive definite, so no pivot is zero
+        piv = A[k][k]
+        A[k] = [v / piv for v in A[k]]
+        for i in range(n):
+            if i != k and A[i][k]:
+                f = A[i][k]
+                A[i] = [a - f * b for a, b in zip(A[i], A[k], strict=True)]
+    return np.array([float(A[i][n]) for i in range(n)])
+
+
 def _positive_interval(c_pos: np.ndarray, c_neg: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
-    """Largest interval around the range's middle where both psi fits are > 0 [bar]."""
+    """Largest interval around the range's middle where both psi fits are > 0 [bar].
+
+    Roots are located by sign changes on a grid and bisection in plain double arithmetic (no eigenvalue
+    solver), then rounded inward to 1e-6 bar, so the interval is the same on every machine.
+    """
+    grid = [lo + (hi - lo) * i / 6000 for i in range(6001)]
     cuts = [lo, hi]
     for c in (c_pos, c_neg):
-        for root in np.roots(c[::-1]):
-            if abs(root.imag) < 1e-12 and lo < root.real < hi:
-                cuts.append(float(root.real))
+        def val(x: float, c: np.ndarray = c) -> float:
+            return float(polyval(tuple(float(v) for v in c), x * BAR))
+
+        for a, b in zip(grid[:-1], grid[1:], strict=True):
+            fa, fb = val(a), val(b)
+            if fa == 0.0 and lo < a < hi:
+                cuts.append(a)
+            elif fa * fb < 0.0:
+                for _ in range(60):
+                    m = 0.5 * (a + b)
+                    if val(m) * fa > 0.0:
+                        a, fa = m, val(m)
+                    else:
+                        b = m
+                cuts.append(0.5 * (a + b))
     cuts = sorted(set(cuts))
     best = (lo, lo)
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
         mid = np.array([0.5 * (a + b)]) * BAR
         if polyval(c_pos, mid)[0] > 0 and polyval(c_neg, mid)[0] > 0 and b - a > best[1] - best[0]:
             best = (a, b)
-    return best
+    a, b = best
+    return (a if a == lo else math.ceil(a * 1e6) / 1e6), (b if b == hi else math.floor(b * 1e6) / 1e6)
 
 
 def fit(params: Params) -> FitResult:
     """Least-squares fit of phi, psi(+), psi(-) as degree-5 polynomials in p [bar].
 
-    The fit is over ``[domain.p_min, domain.p_max]`` at ``FIT_POINTS`` evenly
-    spaced pressures; deterministic, so the coefficients are reproducible.
+    The fit is over ``[domain.p_min, domain.p_max]`` at ``FIT_POINTS`` evenly spaced pressures. The
+    least-squares problem is solved exactly in rational arithmetic and rounded once, so the coefficients
+    are the same on every machine (a LAPACK solve changes their last digits with the CPU).
 
     Parameters
     ----------
@@ -235,18 +284,17 @@ def fit(params: Params) -> FitResult:
 
     References
     ----------
-    .. [1] ``../shared/spec/valve-model.md``: the 5th-order fit of the bench valve's characteristic.
+    .. [1] ``docs/valve-model.md``: the 5th-order fit of the bench valve's characteristic.
     """
     d = params.domain
     p = np.linspace(d.p_min, d.p_max, FIT_POINTS)
     truth = characteristic(params, p)
-    V = np.vander(p / BAR, FIT_ORDER + 1, increasing=True)
     coeffs: dict[str, np.ndarray] = {}
     residuals: dict[str, Residual] = {}
     for name, q in truth.items():
-        c, *_ = np.linalg.lstsq(V, q, rcond=None)
+        c = _exact_lstsq(p / BAR, q, FIT_ORDER)
         coeffs[name] = c
-        residuals[name] = _residual(V @ c - q, q)
+        residuals[name] = _residual(polyval(c, p) - q, q)  # Horner, elementwise: no BLAS
     interval = _positive_interval(coeffs["psi_pos"], coeffs["psi_neg"], d.p_min / BAR, d.p_max / BAR)
     result = Fit(
         phi=tuple(float(x) for x in coeffs["phi"]),

@@ -1,6 +1,7 @@
 """Time one controller step: in a C loop next to a minimal generated step, through ctypes, and symbolic.
 
-``python -m harness.bench_controller [--runs R] [--cc gcc|clang] [--kind proposed|ism]``
+``python -m harness.bench_controller [--runs R] [--cc gcc|clang] [--kind proposed|ism] [--out FILE]``
+(prints the figures and writes them to FILE, default report/bench/bench_controller.txt)
 
 The C figures come from a benchmark program compiled here with the strict flags (-O2) against
 the static library, replaying a recorded closed loop (the paper experiment on the bench's
@@ -29,8 +30,9 @@ import casadi as ca
 import numpy as np
 
 from codegen import build
-from codegen.cli import Parser
+from codegen.cli import Parser, int_at_least, output_path
 from codegen.generate import TARGETS, render
+from codegen.publish import report_dir, tee_stdout, write_stamped
 from design import control_law, params
 from harness import simulate
 from harness.sil import CController, SymbolicController
@@ -227,21 +229,28 @@ def bench(kind: str, cc: str, runs: int, c_steps: int, py_steps: int) -> dict[st
 
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="python -m harness.bench_controller", description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=7, help="repetitions; the median is reported")
-    ap.add_argument("--cc", default=None, help=f"compiler, one of {list(build.COMPILERS)} (default: first found)")
+    ap.add_argument("--runs", type=int_at_least(1), default=7, help="repetitions; the median is reported")
+    ap.add_argument("--cc", choices=build.COMPILERS, default=None, help="compiler (default: the first found)")
     ap.add_argument("--kind", choices=("proposed", "ism", "both"), default="both")
-    ap.add_argument("--c-steps", type=int, default=200_000)
-    ap.add_argument("--py-steps", type=int, default=20_000)
+    ap.add_argument("--c-steps", type=int_at_least(1), default=200_000, help="steps per run of the C loop")
+    ap.add_argument("--py-steps", type=int_at_least(20), default=20_000, help="steps per run of the ctypes call")
+    ap.add_argument("--out", type=output_path, default=report_dir("bench") / "bench_controller.txt",
+                    help="the figures as text (default report/bench/bench_controller.txt; `make publish`: docs/)")
     a = ap.parse_args(argv)
-    if a.runs < 1 or a.c_steps < 1 or a.py_steps < 20:
-        ap.error("--runs >= 1, --c-steps >= 1, --py-steps >= 20")
-    cc = a.cc or build.default_compiler()
+    with tee_stdout() as text:
+        _print_figures(a.cc or build.default_compiler(), a.kind, a.runs, a.c_steps, a.py_steps)
+    print(f"wrote {write_stamped(a.out, text.getvalue())}", file=sys.stderr)
+    return 0
+
+
+def _print_figures(cc: str, which: str, runs: int, c_steps: int, py_steps: int) -> None:
+    """Run the benchmark of ``which`` ("proposed", "ism" or "both") and print its tables."""
     Ts_ns = params.load().controller.Ts * 1e9
-    kinds = ("proposed", "ism") if a.kind == "both" else (a.kind,)
-    print(f"{cc} ({build.compiler_version(cc)}), {' '.join(build.STRICT_FLAGS)}; median of {a.runs} runs; "
+    kinds = ("proposed", "ism") if which == "both" else (which,)
+    print(f"{cc} ({build.compiler_version(cc)}), {' '.join(build.STRICT_FLAGS)}; median of {runs} runs; "
           f"period Ts = {Ts_ns / 1e6:g} ms")
     for kind in kinds:
-        res = bench(kind, cc, a.runs, a.c_steps, a.py_steps)
+        res = bench(kind, cc, runs, c_steps, py_steps)
         c_med = statistics.median(res["C loop: P_step (recorded loop)"])
         mini = statistics.median(res["C loop: minimal step of the law"])
         code = next(c for c in render(params.load()).controllers if c.target.kind == kind)
@@ -260,7 +269,6 @@ def main(argv: list[str] | None = None) -> int:
         init = res["_init_c"][0]
         print(f"  {'C init (once, at t = 0)':<34} {init:>11.1f} {init / c_med:>9.1f} {100 * init / Ts_ns:>7.3f}% "
               f"{Ts_ns / init:>9.0f}x")
-    return 0
 
 
 if __name__ == "__main__":

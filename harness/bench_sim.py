@@ -20,6 +20,8 @@ After the timings, the sub-step table (``--substeps``; ``--substeps`` with no va
 max |y_fast - y_ref| against the reference on the paper experiments of tests/test_fastsim.py
 (``harness.fastsim.accuracy``) per RK4 sub-step count, and the count the rule picks (the cheapest
 within the 1 um spec with a factor 2 margin), next to ``harness.fastsim.DEFAULT_SUBSTEPS``.
+
+What goes to stdout is also written, stamped, to ``--report`` (default report/bench/bench_sim.txt).
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.cli import Parser
+from codegen.cli import Parser, int_at_least, output_path, positive_float
+from codegen.publish import report_dir, tee_stdout, write_stamped
 
 SIMULATORS = ("fast", "reference", "scipy", "c-loop")
 OLD_SUBSTEPS = 2  # RK4 sub-steps per sample of the fast simulator before they were chosen by measured error
@@ -276,28 +279,37 @@ def substep_table(params, substeps: tuple[int, ...]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="python -m harness.bench_sim", description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
-    ap.add_argument("--fast-repeats", type=int, default=21)
-    ap.add_argument("--reference-repeats", type=int, default=3)
-    ap.add_argument("--scipy-repeats", type=int, default=1)
+    ap.add_argument("--duration", type=positive_float("s"), default=20.0, help="simulated seconds per run")
+    ap.add_argument("--fast-repeats", type=int_at_least(1), default=21)
+    ap.add_argument("--reference-repeats", type=int_at_least(1), default=3)
+    ap.add_argument("--scipy-repeats", type=int_at_least(1), default=1)
     ap.add_argument("--only", choices=SIMULATORS, nargs="*", default=list(SIMULATORS),
                     help="simulators to time (c-loop: ideal sensors only)")
-    ap.add_argument("--substeps", type=int, nargs="*", default=[1, 2, 4],
+    ap.add_argument("--substeps", type=int_at_least(1), nargs="*", default=[1, 2, 4],
                     help="RK4 sub-step counts of the accuracy table (none: skip it)")
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also time the fast simulator of git revision REV against this one (alternating rounds)")
-    ap.add_argument("--baseline-rounds", type=int, default=5)
+    ap.add_argument("--baseline-rounds", type=int_at_least(1), default=5)
     ap.add_argument("--sensors", choices=("ideal", "bench"), default="ideal",
                     help="ideal: exact state (default); bench: [sensors] of the parameter file, seed 0")
     ap.add_argument("--one", choices=SIMULATORS, help=argparse.SUPPRESS)  # internal: run in a child process
-    ap.add_argument("--repeats", type=int, default=1, help=argparse.SUPPRESS)
-    ap.add_argument("--out", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--report", type=output_path, default=report_dir("bench") / "bench_sim.txt",
+                    help="also write what is printed here (default report/bench/bench_sim.txt; `make publish`: docs/)")
+    ap.add_argument("--repeats", type=int_at_least(1), default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--out", type=output_path, help=argparse.SUPPRESS)  # of --one: the trajectory (.npy)
     args = ap.parse_args(argv)
     if args.one:
         info = run_one(args.one, args.duration, args.repeats, args.out, args.sensors)
         print(json.dumps(info))
         return 0
+    with tee_stdout() as text:
+        _benchmark(args)
+    print(f"wrote {write_stamped(args.report, text.getvalue())}", file=sys.stderr)
+    return 0
 
+
+def _benchmark(args: argparse.Namespace) -> None:
+    """Time the simulators, then the baseline and the sub-step table, as ``args`` asks; print the tables."""
     repeats = {"fast": args.fast_repeats, "reference": args.reference_repeats, "scipy": args.scipy_repeats,
                "c-loop": args.fast_repeats}
     only = [s for s in args.only if not (s == "c-loop" and args.sensors != "ideal")]  # c-loop: ideal sensors only
@@ -371,7 +383,6 @@ def main(argv: list[str] | None = None) -> int:
 
         print("measuring the sub-step table ...", file=sys.stderr, flush=True)
         print("\n" + substep_table(load(), tuple(args.substeps)), flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from codegen import generate
-from codegen.cli import Parser
+from codegen.cli import Parser, existing_file, output_path
+from codegen.publish import inputs_digest, stamp, unstamped
 from codegen.target import pil_lines
 from design import certificate, control_law, tunable
 from design import params as params_mod
@@ -76,7 +77,7 @@ def _include(name: str, how: str) -> list[str]:
     path = DOCS / name
     if not path.exists():
         return [f"_Not yet measured: run `{how}`._"]
-    return ["```", path.read_text().rstrip(), "```"]
+    return ["```", unstamped(path.read_text()).rstrip(), "```"]
 
 
 def render(params: Params, with_sil: bool = True) -> str:
@@ -159,8 +160,9 @@ def write(text: str, out: Path) -> tuple[Path, Path]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="python -m harness.codegen_report", description=__doc__)
-    ap.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH)
-    ap.add_argument("--out", type=Path, default=DOCS / "codegen_report.md")
+    ap.add_argument("--params", type=existing_file, default=params_mod.DEFAULT_PATH)
+    ap.add_argument("--out", type=output_path, default=DOCS / "codegen_report.md",
+                    help="the Markdown; the HTML goes beside it (default docs/codegen_report.md: `make codegen`)")
     ap.add_argument("--no-sil", action="store_true", help="skip the fresh lockstep/closed-loop check")
     args = ap.parse_args(argv)
     try:
@@ -168,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         sys.stderr.write(f"python -m harness.codegen_report: error: {exc}\n")
         return 2
-    md, html = write(render(p, with_sil=not args.no_sil), args.out)
+    text = stamp(render(p, with_sil=not args.no_sil), "md", inputs_digest(args.params))  # the HTML keeps it, line 3
+    md, html = write(text, args.out)
     print(f"wrote {md} and {html}")
     return 0
 

@@ -8,32 +8,36 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from codegen.cli import Parser
+from codegen.cli import Parser, existing_file, float_in, output_path
 from design import params as params_mod
+from design.params_schema import T_F_VERIFIED
 
 PROG = "python -m harness.design_cli"
 
 
 def _parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
-    p.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
+    p.add_argument("--params", type=existing_file, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
     p.add_argument("--profile", default=None, metavar="NAME",
                    help="apply [profile.NAME] of the parameter file (e.g. paper, accelerometer); default: none")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
     v = sub.add_parser("verify", help="print the relative-degree certificate")
     v.add_argument("--json", action="store_true", help="print one JSON object")
     d = sub.add_parser("delta0", help="delta(0) of the predefined-time nominal control")
-    d.add_argument("--tf", type=float, required=True, help="predefined convergence time t_F [s]")
-    d.add_argument("--x0", type=float, nargs=3, required=True, metavar=("SIGMA", "DSIGMA", "DDSIGMA"),
+    d.add_argument("--tf", type=float_in(*T_F_VERIFIED, "s"), required=True,
+                   help=f"predefined convergence time t_F [s], in [{T_F_VERIFIED[0]:g}, {T_F_VERIFIED[1]:g}]")
+    d.add_argument("--x0", type=float_in(-math.inf, math.inf), nargs=3, required=True,
+                   metavar=("SIGMA", "DSIGMA", "DDSIGMA"),
                    help="x_s(0) = [sigma, sigma', sigma''] [m, m/s, m/s^2]")
     d.add_argument("--json", action="store_true", help="print one JSON object")
     f = sub.add_parser("fit", help="identify the flow polynomials and write them into the parameter file")
-    f.add_argument("--plot", type=Path, default=Path("report/valve_fit.png"), help="PNG of the fit")
+    f.add_argument("--plot", type=output_path, default=Path("report/valve_fit.png"), help="PNG of the fit")
     return p
 
 
@@ -90,7 +94,7 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps(cert.as_json()))
     else:
         print(certificate.format_certificate(cert))
-    return 0 if cert.relative_degree == 3 and cert.lg_h_zero and cert.lg_lfh_zero else 1
+    return 0 if cert.passed else 1
 
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.cli import Parser
+from codegen.cli import Parser, existing_file, int_at_least, output_dir, positive_float
+from codegen.publish import inputs_digest, report_dir, stamp, write_stamped
 from design import params as params_mod
 from design.params import Params
 from harness.simulate import (
@@ -176,17 +177,23 @@ def table_rows(params: Params, runs: dict[Case, Run]) -> list[dict[str, str]]:
     return rows
 
 
-def write_tables(rows: list[dict[str, str]], out: Path, note: str, sensors: str) -> Path:
-    """Write metrics_<sensors>.csv and .md; return the .md path."""
+def write_tables(rows: list[dict[str, str]], out: Path, note: str, sensors: str,
+                 figures: tuple[Path, ...] = (), digest: str | None = None) -> Path:
+    """Write metrics_<sensors>.csv and .md (each stamped with ``digest``, default codegen.publish.inputs_digest()),
+    the .md embedding ``figures``; return the .md path."""
     with (out / f"metrics_{sensors}.csv").open("w", newline="") as fh:
+        fh.write(stamp("", "csv", digest))
         w = csv.DictWriter(fh, fieldnames=COLUMNS)
         w.writeheader()
         w.writerows(rows)
     lines = [f"# Paper experiments: metrics\n\n{note}\n", "| " + " | ".join(COLUMNS) + " |",
              "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(r[c] for c in COLUMNS) + " |" for r in rows]
+    for fig in figures:
+        rel = fig.relative_to(out).as_posix() if fig.is_relative_to(out) else fig.as_posix()
+        lines += ["", f"![{fig.stem}]({rel})"]
     md = out / f"metrics_{sensors}.md"
-    md.write_text("\n".join(lines) + "\n")
+    write_stamped(md, "\n".join(lines) + "\n", digest)
     return md
 
 
@@ -199,7 +206,7 @@ GAIN_VARIANTS = (
 )
 
 
-def gain_study(paper: Params, tuned: Params, out: Path, duration: float) -> str:
+def gain_study(paper: Params, tuned: Params, out: Path, duration: float, digest: str | None = None) -> str:
     """What the paper's gains as read do (spec section 9), next to this project's designs.
 
     The variants run the paper's profile (Q = I, Psi of eq. (3), v and a measured); the
@@ -228,7 +235,7 @@ def gain_study(paper: Params, tuned: Params, out: Path, duration: float) -> str:
         except RuntimeError as exc:  # a run that leaves the physical domain is a result, not a crash
             lines.append(f"| {name} | failed: {exc} | | |")
     text = "\n".join(lines) + "\n"
-    (out / "gains.md").write_text(text)
+    write_stamped(out / "gains.md", text, digest)
     return text
 
 
@@ -273,8 +280,9 @@ def estimator_cases() -> list[Case]:
             Case("proposed", "sine", 2.0, sensors="ideal", estimator="measured")]
 
 
-def acceptance(params: Params, out: Path, duration: float, backend: str = "symbolic", workers: int = 2) -> str:
-    """Run the issue-11 targets and the estimator comparison; write ``acceptance.md``."""
+def acceptance(params: Params, out: Path, duration: float, backend: str = "symbolic", workers: int = 2,
+               digest: str | None = None) -> str:
+    """Run the issue-11 targets and the estimator comparison; write ``acceptance.md`` (stamped with ``digest``)."""
     tg = targets()
     cases = list(dict.fromkeys([c for t in tg for c in t.cases] + estimator_cases()))
     runs = run_cases(params, cases, duration, backend, workers)
@@ -319,25 +327,22 @@ def acceptance(params: Params, out: Path, duration: float, backend: str = "symbo
                      f"{mc['total_variation_u']:.4g} | {mc['time_saturated']:.3f} |")
     lines.append(f"\nAll targets hold: **{'yes' if ok_all else 'no'}**.")
     text = "\n".join(lines) + "\n"
-    (out / "acceptance.md").write_text(text)
+    write_stamped(out / "acceptance.md", text, digest)
     return text
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="python -m harness.experiments", description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path("report"), help="output folder")
+    ap.add_argument("--out", type=output_dir, default=report_dir("experiments"),
+                    help="output folder (default report/experiments; `make publish`: docs)")
     ap.add_argument("--controller", choices=("symbolic", "c"), default="symbolic", help="controller implementation")
     ap.add_argument("--sensors", choices=("bench", "ideal"), default="bench", help="what the controller reads")
-    ap.add_argument("--duration", type=float, default=20.0, help="length of each run [s]")
-    ap.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH)
+    ap.add_argument("--duration", type=positive_float("s"), default=20.0, help="length of each run [s]")
+    ap.add_argument("--params", type=existing_file, default=params_mod.DEFAULT_PATH)
     ap.add_argument("--profile", default=None, help="parameter profile, e.g. paper (see [profile.*] in the file)")
     ap.add_argument("--acceptance", action="store_true", help="run the issue-11 targets instead of the figures")
-    ap.add_argument("--workers", type=int, default=2, help="processes running cases")
+    ap.add_argument("--workers", type=int_at_least(1), default=2, help="processes running cases")
     args = ap.parse_args(argv)
-    if not args.duration > 0:
-        ap.error(f"--duration {args.duration}: must be > 0 s")
-    if args.workers < 1:
-        ap.error(f"--workers {args.workers}: must be >= 1")
     try:
         p = params_mod.load(args.params, profile=args.profile)
         if args.sensors == "bench" and p.estimator.kind == "measured":
@@ -347,9 +352,10 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"python -m harness.experiments: error: {exc}\n")
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
+    digest = inputs_digest(args.params)
     report: Callable[[str], None] = lambda s: print(s, flush=True)  # noqa: E731
     if args.acceptance:
-        print(acceptance(p, args.out, args.duration, args.controller, args.workers))
+        print(acceptance(p, args.out, args.duration, args.controller, args.workers, digest))
         return 0
     runs = run_cases(p, paper_cases(args.sensors), args.duration, args.controller, args.workers)
     note = (f"Controller implementation: **{args.controller}**, {args.sensors} sensors. Matched plant (polynomial "
@@ -358,15 +364,16 @@ def main(argv: list[str] | None = None) -> int:
             f"k1 = {p.controller.k1:g}, k2 = {p.controller.k2:g}, observer {p.controller.observer}, "
             f"z extrapolation {p.controller.z_extrapolation:g}, K_ism = {p.controller.K_ism:g}.")
     rows = table_rows(p, runs)
-    md = write_tables(rows, args.out, note, args.sensors)
     figs = args.out / "figures" if (args.out / "figures").is_dir() else args.out
-    for path in _plots(runs, figs, args.controller, args.sensors):
+    written = _plots(runs, figs, args.controller, args.sensors)
+    for path in written:
         report(f"wrote {path}")
+    md = write_tables(rows, args.out, note, args.sensors, tuple(written), digest)
     report(f"wrote {md} and {md.with_suffix('.csv')}")
     print(md.read_text())
     if args.controller == "symbolic" and args.sensors == "ideal" and args.profile is None:
         paper = params_mod.load(args.params, profile="paper")
-        print(gain_study(paper, p, args.out, min(args.duration, 10.0)))
+        print(gain_study(paper, p, args.out, min(args.duration, 10.0), digest))
     return 0
 
 

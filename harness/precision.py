@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen import single
-from codegen.cli import Parser
+from codegen.cli import Parser, float_in
 from design import params as params_mod
 from design.params import Params
 from harness import sil, simulate
@@ -86,10 +86,9 @@ def compare(duration: float = 6.0, params: Params | None = None, kind: str = "pr
 
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="python -m harness.precision", description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=6.0, help="closed-loop duration [s]")
+    ap.add_argument("--duration", type=float_in(0.0, 60.0, "s", lo_open=True), default=6.0,
+                    help="closed-loop duration [s]")
     a = ap.parse_args(argv)
-    if not (math.isfinite(a.duration) and 0.0 < a.duration <= 60.0):
-        ap.error(f"--duration = {a.duration!r} s: allowed range is (0, 60]")
     fb = single.emit()
     print(f"float build: {fb.src}/ and {fb.shared.name} ({' '.join(single.FLOAT_FLAGS)})")
     print("\n".join(compare(a.duration).lines()))

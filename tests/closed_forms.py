@@ -1,6 +1,6 @@
 """Closed forms of the spec, the independent reference shared by the tests.
 
-Source: ``../shared/spec/model-and-control.md``, section 3, eq. (3)::
+Source: ``docs/specification.md``, section 3, eq. (3)::
 
     Phi    = S k r T / M * ( psi(p_P, sign u) / V_P + psi(p_N, -sign u) / V_N )
     Psi    = S k r T / M * ( phi(p_P) / V_P - phi(p_N) / V_N )
@@ -63,7 +63,7 @@ def closed_form_phi(p: Params, X: np.ndarray, su: float) -> np.ndarray:
     """Phi of spec section 3, eq. (3), on a batch of states.
 
     Phi = S k r T / M (psi(p_P, sign u) / V_P + psi(p_N, -sign u) / V_N)
-    (../shared/spec/model-and-control.md, section 3).
+    (docs/specification.md, section 3).
 
     Parameters
     ----------
@@ -104,7 +104,7 @@ def closed_form_psi_terms(p: Params, X: np.ndarray) -> list[np.ndarray]:
         [S k r T / M (phi(p_P)/V_P - phi(p_N)/V_N),
         -k S^2 v / M (p_P/V_P + p_N/V_N),
         -b_v / M^2 (S (p_P - p_N) - b_v v)]
-        (../shared/spec/model-and-control.md, section 3).
+        (docs/specification.md, section 3).
     """
     pl, fit = p.plant, p.fit
     p_N, p_P, v, y = X[0], X[1], X[2], X[3]
@@ -132,7 +132,7 @@ def closed_form_psi(p: Params, X: np.ndarray, dddy_ref: float | np.ndarray = 0.0
     Returns
     -------
     numpy.ndarray
-        Psi (../shared/spec/model-and-control.md, section 3).
+        Psi (docs/specification.md, section 3).
     """
     return sum(closed_form_psi_terms(p, X)) - dddy_ref
 
@@ -150,7 +150,7 @@ def closed_form_lambda(p: Params, F: np.ndarray | float, dF: np.ndarray | float)
     Returns
     -------
     numpy.ndarray
-        Lambda [m/s^3] (../shared/spec/model-and-control.md, section 3).
+        Lambda [m/s^3] (docs/specification.md, section 3).
     """
     M, b_v = p.plant.M, p.plant.b_v
     return b_v * np.asarray(F, dtype=float) / M**2 - np.asarray(dF, dtype=float) / M
@@ -198,7 +198,7 @@ def closed_form_psi_accel_terms(p: Params, X: np.ndarray, a: np.ndarray | float)
     -------
     list of numpy.ndarray
         [S k r T / M (phi(p_P)/V_P - phi(p_N)/V_N), -k S^2 v / M (p_P/V_P + p_N/V_N), -b_v a / M];
-        the first two are those of eq. (3) (../shared/spec/model-and-control.md, section 3).
+        the first two are those of eq. (3) (docs/specification.md, section 3).
     """
     flow, spring, _ = closed_form_psi_terms(p, X)
     return [flow, spring, -p.plant.b_v / p.plant.M * np.asarray(a, dtype=float)]

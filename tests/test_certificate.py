@@ -174,7 +174,7 @@ def test_sharp_minimum_bracket(cert: certificate.Certificate, p: Params, phi_fns
 def test_bound_minimum_tolerance_is_honoured(p: Params, phi_fns: dict[int, ca.Function]) -> None:
     # A tighter tolerance tightens the bracket around the same minimum; it still holds the independent one.
     m_ind, _ = independent_minimum(p, 1)
-    lo, hi = certificate._initial_boxes(p.domain, 4)
+    lo, hi = certificate._initial_boxes(p.domain.p_min, p.domain.p_max, p.domain.v_max, p.domain.y_max, 4)
     for tol in (0.05, 1e-6):
         mb = certificate.bound_minimum(phi_fns[1], lo, hi, tol=tol)
         assert mb.converged and mb.upper - mb.lower <= tol

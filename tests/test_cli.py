@@ -92,3 +92,74 @@ def test_profile_option() -> None:
         assert bad.returncode == 2 and len(err) == 1, bad.stderr
         assert "error" in err[0] and "'nosuch'" in err[0] and "accelerometer" in err[0] and "paper" in err[0]
         assert "Traceback" not in bad.stderr
+
+
+# --- every option's range is argparse's: one line naming the option and the value, exit code 2 (issue: a
+# campaign with --workers -1 sat at 0 % with no error) ------------------------------------------------------
+
+MAINS = {"codegen": "codegen.__main__", "codegen.target": "codegen.target.cli", "codegen.misra": "codegen.misra.cli",
+         "codegen.fmu": "codegen.fmu.cli", "harness.tune": "harness.tune.cli", "harness.pil": "harness.pil.cli",
+         "harness.campaign": "harness.campaign.cli"}  # `python -m X` runs MAINS.get(X, X).main
+FILE, DIR, MISSING = str(ROOT / "Makefile"), str(ROOT / "docs"), "/nonexistent/actuator.toml"
+OUT_OF_RANGE = [  # (module, option, value, extra arguments)
+    ("harness.campaign", "--workers", "-1", []), ("harness.campaign", "--n", "0", []),
+    ("harness.campaign", "--seed", "-1", []), ("harness.campaign", "--duration", "-2", []),
+    ("harness.campaign", "--duration", "nan", []), ("harness.campaign", "--out", FILE, []),
+    ("harness.campaign", "--publish", FILE, []),
+    ("harness.experiments", "--duration", "0", []), ("harness.experiments", "--workers", "0", []),
+    ("harness.experiments", "--params", MISSING, []), ("harness.experiments", "--out", FILE, []),
+    ("harness.tune", "--duration", "-1", []), ("harness.tune", "--duration", "inf", []),
+    ("harness.tune", "--out", FILE, []),
+    ("harness.pil", "--duration", "0", []), ("harness.pil", "--fault-duration", "2.5", []),
+    ("harness.pil", "--loop-duration", "-1", []), ("harness.pil", "--reps", "0", []),
+    ("harness.pil", "--reps", "1001", []), ("harness.pil", "--out", DIR, []),
+    ("harness.precision", "--duration", "0", []), ("harness.precision", "--duration", "61", []),
+    ("harness.bench_controller", "--runs", "0", []), ("harness.bench_controller", "--c-steps", "0", []),
+    ("harness.bench_controller", "--py-steps", "19", []), ("harness.bench_controller", "--cc", "icc", []),
+    ("harness.bench_controller", "--out", DIR, []),
+    ("harness.bench_sim", "--duration", "0", []), ("harness.bench_sim", "--fast-repeats", "0", []),
+    ("harness.bench_sim", "--reference-repeats", "0", []), ("harness.bench_sim", "--scipy-repeats", "0", []),
+    ("harness.bench_sim", "--substeps", "0", ["--substeps", "1"]), ("harness.bench_sim", "--baseline-rounds", "0", []),
+    ("harness.bench_sim", "--repeats", "0", []), ("harness.bench_sim", "--report", DIR, []),
+    ("harness.codegen_report", "--params", MISSING, []), ("harness.codegen_report", "--out", DIR, []),
+    ("codegen", "--params", MISSING, []), ("codegen", "--out", FILE, []),
+    ("codegen.target", "--precision", "quad", []), ("codegen.target", "--out", DIR, []),
+    ("codegen.misra", "--src", "/nonexistent", []), ("codegen.misra", "--out", DIR, []),
+    ("codegen.fmu", "--out", DIR, []), ("codegen.single", "--out", FILE, []),
+]
+SECONDS = 10  # an out-of-range option is refused before any work
+
+
+def _alarm(signum: int, frame: object) -> None:
+    raise TimeoutError(f"no argument error within {SECONDS} s: the command started working")
+
+
+@pytest.mark.parametrize("module,option,value,extra", OUT_OF_RANGE,
+                         ids=[f"{m} {o} {Path(v).name or v}" for m, o, v, _ in OUT_OF_RANGE])
+def test_out_of_range_option_is_refused(module: str, option: str, value: str, extra: list[str],
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib
+    import signal
+
+    main = importlib.import_module(MAINS.get(module, module)).main
+    capsys.readouterr()
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(SECONDS)
+    try:
+        with pytest.raises(SystemExit) as exc:
+            main([*extra, option, value])
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert exc.value.code == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1, err
+    assert f": error: argument {option}" in err[0] and value in err[0], err[0]
+
+
+def test_negative_workers_exit_at_once() -> None:
+    # The reported case, as a user runs it: a process that ends with one line, not a campaign stuck at 0 %.
+    proc = subprocess.run([sys.executable, "-m", "harness.campaign", "--workers", "-1"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr == "python -m harness.campaign: error: argument --workers: -1 is not an integer >= 0\n"

@@ -111,6 +111,58 @@ def test_v0_not_above_stroke_volume(doc: dict[str, Any]) -> None:
     _raises(doc, "plant.V0", repr(0.5 * bad))
 
 
+def test_v0_length_beyond_ten_strokes(doc: dict[str, Any]) -> None:
+    # V0 / S is the half-chamber length at mid-stroke; 0.05 m^3 on 0.0045 m^2 is 11 m for a 72 mm stroke.
+    doc["plant"]["V0"] = 0.05
+    msg = _raises(doc, "plant.V0 = 0.05 m^3", "V0 / S = 11.11 m", "(0.072, 0.72] m")
+    assert "\n" not in msg
+    doc["plant"]["V0"] = 10 * 0.072 * doc["plant"]["S"]  # exactly 10 strokes: allowed
+    params.from_dict(doc)
+
+
+@pytest.mark.parametrize(("key", "value", "unit", "hi"), [
+    ("V0", 340.0, "m^3", "0.1"),     # 340 cm^3 written in m^3 units
+    ("S", 45.0, "m^2", "0.1"),       # 45 cm^2
+    ("M", 3400.0, "kg", "1000"),     # grams
+])
+def test_unit_slips_name_the_field(doc: dict[str, Any], key: str, value: float, unit: str, hi: str) -> None:
+    # The field itself is named, not a relation that involves it (S = 45 used to blame V0).
+    doc["plant"][key] = value
+    msg = _raises(doc, f"plant.{key} = {value!r} {unit}: allowed range is (0, {hi}]", "unit")
+    assert msg.startswith(f"plant.{key} ")
+
+
+def test_gain_condition_is_a_load_error_unless_waived(doc: dict[str, Any]) -> None:
+    # The paper, eq. (13) as read (spec section 6): k2 > rho, k1 > 1.4 sqrt(k2 + rho).
+    doc["controller"]["k2"] = 30.0
+    _raises(doc, "controller.k2 = 30.0 m/s^4", "k2 > controller.rho = 40.5", 'gain_condition = "waive"')
+    doc["controller"]["k2"] = 1500.0
+    k1_req = 1.4 * math.sqrt(1500.0 + 40.5)  # 54.95...
+    doc["controller"]["k1"] = 0.99 * k1_req
+    _raises(doc, f"controller.k1 = {0.99 * k1_req!r}", f"{k1_req:.6g}")
+    doc["controller"]["gain_condition"] = "waive"
+    assert params.from_dict(doc).controller.gain_condition == "waive"
+
+
+def test_paper_profile_waives_the_gain_condition() -> None:
+    # The paper's gains k1 = 700, k2 = 1000 against rho = 1100 (spec section 9) fail eq. (13) as read.
+    p = params.load(profile="paper")
+    assert (p.controller.k2, p.controller.rho, p.controller.gain_condition) == (1000.0, 1100.0, "waive")
+
+
+def test_optional_keys_take_their_defaults(doc: dict[str, Any]) -> None:
+    del doc["controller"]["gain_condition"], doc["certificate"]["model_band"]
+    p = params.from_dict(doc)
+    assert (p.controller.gain_condition, p.certificate.model_band) == ("enforce", "domain")
+    doc["certificate"]["model_band"] = "sub"
+    _raises(doc, "certificate.model_band = 'sub'", "['domain', 'certified']")
+
+
+def test_certificate_bound_below_the_law_floor(doc: dict[str, Any]) -> None:
+    doc["certificate"]["phi_min"] = 40.0
+    _raises(doc, "certificate.phi_min = 40.0", "controller.phi_floor = 50.0")
+
+
 @pytest.mark.parametrize("p_min", [7.0e5, 8.0e5])
 def test_p_min_not_below_p_max(doc: dict[str, Any], p_min: float) -> None:
     doc["domain"]["p_min"] = p_min

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
+import sys
 import tomllib
 from dataclasses import replace
 from pathlib import Path
@@ -17,6 +19,8 @@ from design import params as params_mod
 from design import valve
 from design.params import Params
 from harness import valve_fit
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -140,10 +144,30 @@ def test_psi_vanishes_at_the_ports(p: Params) -> None:
 def test_fit_reproducible_and_stored(p: Params) -> None:
     a, b = valve.fit(p).fit, valve.fit(p).fit
     assert a == b  # bit-identical
+    # The stored block is what the fit command writes, to the last digit: the exact solve does not depend on
+    # the machine's LAPACK, so a fit on another machine leaves generated/ current.
+    assert a == p.fit
+    text = params_mod.DEFAULT_PATH.read_text()
+    assert valve_fit.fit_block(a) in text
+
+
+def test_fit_command_changes_nothing(tmp_path: Path) -> None:
+    copy = tmp_path / "actuator.toml"
+    copy.write_bytes(params_mod.DEFAULT_PATH.read_bytes())
+    proc = subprocess.run([sys.executable, "-m", "harness.design_cli", "--params", str(copy), "fit", "--plot",
+                           str(tmp_path / "fit.png")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert copy.read_bytes() == params_mod.DEFAULT_PATH.read_bytes(), "run `make fit`: the committed [fit] is stale"
+
+
+def test_exact_least_squares_against_lapack(p: Params) -> None:
+    # Independent: numpy's LAPACK least squares on the same data agrees to rounding of an ill-conditioned
+    # Vandermonde system (cond about 1e7 in bar on [1, 7]).
+    r = valve.fit(p)
+    V = np.vander(r.p / valve.BAR, 6, increasing=True)
     for name in ("phi", "psi_pos", "psi_neg"):
-        # The stored coefficients are those the fit command produces (valve-model.md: reproducible by one command).
-        np.testing.assert_allclose(getattr(a, name), getattr(p.fit, name), rtol=1e-12, atol=0)
-    np.testing.assert_allclose(a.psi_positive_bar, p.fit.psi_positive_bar, rtol=1e-12)
+        c_lapack, *_ = np.linalg.lstsq(V, r.truth[name], rcond=None)
+        np.testing.assert_allclose(getattr(r.fit, name), c_lapack, rtol=1e-9, atol=0)
 
 
 def test_fit_matches_independent_least_squares(p: Params) -> None:

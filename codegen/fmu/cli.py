@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from codegen.cli import Parser
+from codegen.cli import Parser, output_path
 from codegen.fmu.build import FMU_PATH, build_fmu
 from codegen.generate import ROOT
 
@@ -25,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     description = sys.modules[__package__].__doc__.splitlines()[0]
     ap = Parser(prog="python -m codegen.fmu", description=description)
-    ap.add_argument("--out", type=Path, default=FMU_PATH, help="the .fmu to write (default build/pt3sm.fmu)")
+    ap.add_argument("--out", type=output_path, default=FMU_PATH, help="the .fmu to write (default build/pt3sm.fmu)")
     a = ap.parse_args(argv)
     path = build_fmu(out=a.out)
     shown = path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from codegen.cli import Parser
+from codegen.cli import Parser, existing_dir, output_path
 from codegen.generate import GENERATED, TARGETS
 from codegen.misra.parse import counts
-from codegen.misra.report import REPORT, report
+from codegen.misra.report import report
 from codegen.misra.run import available, check_generated, check_wrapper
+from codegen.publish import report_dir, write_stamped
 
-DESCRIPTION = "MISRA C:2012 check with cppcheck's MISRA addon: ``python -m codegen.misra`` -> docs/misra_report.md."
+DESCRIPTION = "MISRA C:2012 check with cppcheck's MISRA addon: ``python -m codegen.misra`` -> misra_report.md."
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     ap = Parser(prog="python -m codegen.misra", description=DESCRIPTION)
     ap.add_argument("--wrapper-only", action="store_true", help="skip the slow check of the generated kernel")
-    ap.add_argument("--src", type=Path, default=GENERATED, help="directory of the generated sources")
-    ap.add_argument("--out", type=Path, default=REPORT, help="report path (default docs/misra_report.md)")
+    ap.add_argument("--src", type=existing_dir, default=GENERATED, help="directory of the generated sources")
+    ap.add_argument("--out", type=output_path, default=report_dir("misra") / "misra_report.md",
+                    help="report path (default report/misra/misra_report.md; `make publish`: docs/misra_report.md)")
     a = ap.parse_args(argv)
     if not available():
         print("error: cppcheck with the MISRA addon not found (apt-get install cppcheck)", file=sys.stderr)
@@ -47,7 +48,5 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{p} wrapper:   {dict(sorted(counts(wrapper[p]).items()))}")
         if generated is not None:
             print(f"{p} generated: {dict(sorted(counts(generated[p]).items()))}")
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(report(wrapper, generated, a.src))
-    print(f"wrote {a.out}")
+    print(f"wrote {write_stamped(a.out, report(wrapper, generated, a.src))}")
     return 0

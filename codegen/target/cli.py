@@ -1,23 +1,24 @@
-"""``python -m codegen.target`` (``make target``): build, print the tables, write docs/target_report.md."""
+"""``python -m codegen.target`` (``make target``): build, print the tables, write target_report.md (report/target/)."""
 
 from __future__ import annotations
 
 import sys
 
-from codegen.cli import Parser
-from codegen.generate import ROOT
+from codegen.cli import Parser, output_path
+from codegen.publish import report_dir, write_stamped
 from codegen.target.measure import build_all
-from codegen.target.report import REPORT, comparison, report, table
+from codegen.target.report import comparison, report, table
 from codegen.target.toolchain import ARM_CC, available
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Cross-compile, print the figures and (unless ``--no-report``) write :data:`REPORT`.
+    """Cross-compile, print the figures and (unless ``--no-report``) write the report (``--out``).
 
     Parameters
     ----------
     argv : list of str, optional
-        Arguments (default ``sys.argv[1:]``): ``--precision double|float|both``, ``--no-report``.
+        Arguments (default ``sys.argv[1:]``): ``--precision double|float|both``, ``--out PATH`` (default
+        report/target/target_report.md; ``make publish``: docs/target_report.md), ``--no-report``.
 
     Returns
     -------
@@ -27,7 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     description = sys.modules[__package__].__doc__.splitlines()[0]
     ap = Parser(prog="python -m codegen.target", description=description)
     ap.add_argument("--precision", choices=("double", "float", "both"), default="both")
-    ap.add_argument("--no-report", action="store_true", help="print only; do not write docs/target_report.md")
+    ap.add_argument("--out", type=output_path, default=report_dir("target") / "target_report.md",
+                    help="the report (default report/target/target_report.md; `make publish`: docs/target_report.md)")
+    ap.add_argument("--no-report", action="store_true", help="print only; do not write the report")
     a = ap.parse_args(argv)
     if not available():
         print(f"error: {ARM_CC} not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)",
@@ -40,7 +43,5 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         print(f"{r.prefix} {r.precision} step calls: {', '.join(r.callees) or 'none'}")
     if not a.no_report:
-        REPORT.parent.mkdir(parents=True, exist_ok=True)
-        REPORT.write_text(report(results))
-        print(f"wrote {REPORT.relative_to(ROOT)}")
+        print(f"wrote {write_stamped(a.out, report(results))}")
     return 0

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
-from codegen.cli import Parser
+from codegen.cli import Parser, int_at_least, output_dir, positive_float
+from codegen.publish import report_dir, write_stamped
 from harness.campaign.bench import bench
 from harness.campaign.draws import SENSOR_KINDS, CampaignConfig, load_params
 from harness.campaign.run import execute
-from harness.campaign.storage import ROOT
 from harness.campaign.summary import report, summary_markdown
 
 DESCRIPTION = "Monte-Carlo robustness campaign on the compiled fast simulator (``python -m harness.campaign``)."
@@ -30,26 +29,24 @@ def main(argv: list[str] | None = None) -> int:
         0; bad arguments exit with code 2 and one line on stderr.
     """
     ap = Parser(prog="python -m harness.campaign", description=DESCRIPTION)
-    ap.add_argument("--n", type=int, default=100, help="runs: indices 0 .. n-1 (existing rows are skipped)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=ROOT / "report" / "campaign")
-    ap.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes; 0: serial in-process")
+    ap.add_argument("--n", type=int_at_least(1), default=100, help="runs: indices 0 .. n-1 (existing rows are skipped)")
+    ap.add_argument("--seed", type=int_at_least(0), default=0)
+    ap.add_argument("--out", type=output_dir, default=report_dir("campaign"),
+                    help="the campaign's table, figures and summary.md (default report/campaign)")
+    ap.add_argument("--workers", type=int_at_least(0), default=2,
+                    help="LocalCluster worker processes; 0: serial in-process")
     ap.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://host:port)")
-    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run")
+    ap.add_argument("--duration", type=positive_float("s"), default=10.0, help="simulated seconds per run")
     ap.add_argument("--kind", choices=("proposed", "ism"), default="proposed")
     ap.add_argument("--valve", choices=("poly", "iso"), default="iso", help="truth valve (iso: mismatched bench)")
     ap.add_argument("--sensors", choices=SENSOR_KINDS, default="bench",
                     help="bench: y and pressures with drawn noise, offset and delay (default); ideal: exact state")
     ap.add_argument("--heavy", action="store_true", help="moving mass 17-47 kg (the group's other bench)")
-    ap.add_argument("--publish", type=Path, default=None,
-                    help="also write campaign_summary.md and figures/ here (e.g. docs)")
+    ap.add_argument("--publish", type=output_dir, default=None,
+                    help="also write campaign_summary.md and figures/ here (`make publish`: docs)")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--bench", action="store_true", help="benchmark --n runs (default 1000) on 1 and 2 workers")
     args = ap.parse_args(argv)
-    if args.n < 1:
-        ap.error(f"--n {args.n}: allowed range is n >= 1")
-    if not args.duration > 0:
-        ap.error(f"--duration {args.duration}: allowed range is > 0 s")
     if args.bench:
         n = args.n if "--n" in (argv or sys.argv) else 1000
         import os
@@ -75,6 +72,6 @@ def main(argv: list[str] | None = None) -> int:
     else:
         meta = json.loads((args.out / "campaign.json").read_text())
         text = summary_markdown(sub, cfg, meta.get("last_execution"), params, meta.get("sources"))
-        (args.out / "summary.md").write_text(text)
+        write_stamped(args.out / "summary.md", text)
     print(text)
     return 0

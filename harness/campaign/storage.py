@@ -62,6 +62,10 @@ def source_state(params) -> dict[str, object]:
         return h.hexdigest()[:16]
 
     state: dict[str, object] = {"design_sha256": digest(files), "git_head": None, "design_clean": None}
+    from codegen.generate import SOURCE_TREE
+
+    if not SOURCE_TREE:
+        return state  # why: an installed copy: a git repository around its site-packages is not its source
     try:
         def git(*a: str) -> bytes:
             return subprocess.run(["git", "-C", str(ROOT), *a], check=True, capture_output=True).stdout

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from codegen.publish import write_stamped
 from harness import fastsim as fs
 from harness.campaign.draws import (
     DELAY_CHOICES,
@@ -178,14 +179,14 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None,
 
 
 def report(table: Rows, cfg: CampaignConfig, out: Path, publish: Path | None = None, params=None) -> str:
-    """Write summary.md and the plots to ``out`` (and to ``publish``/docs if given)."""
+    """Write summary.md and the plots to ``out`` (and to ``publish``/docs if given), stamped (codegen.publish)."""
     meta = json.loads((out / "campaign.json").read_text())
     params = params if params is not None else load_params()
     text = summary_markdown(table, cfg, meta.get("last_execution"), params, meta.get("sources"))
     plot_histograms(table, out / "histograms.png")
     worst = plot_worst(table, cfg, meta["library"], meta["p0"], out / "worst_trajectories.png", params)
     text += f"\nWorst runs (re-simulated for the trajectory plot): {worst}.\n"
-    (out / "summary.md").write_text(text)
+    write_stamped(out / "summary.md", text)
     if publish is not None:
         fig_dir = publish / "figures"
         fig_dir.mkdir(parents=True, exist_ok=True)
@@ -193,5 +194,5 @@ def report(table: Rows, cfg: CampaignConfig, out: Path, publish: Path | None = N
         shutil.copy(out / "worst_trajectories.png", fig_dir / "campaign_worst_trajectories.png")
         pub = text + ("\n![histograms](figures/campaign_histograms.png)\n"
                       "\n![worst trajectories](figures/campaign_worst_trajectories.png)\n")
-        (publish / "campaign_summary.md").write_text(pub)
+        write_stamped(publish / "campaign_summary.md", pub)
     return text

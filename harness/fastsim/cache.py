@@ -23,13 +23,14 @@ from pathlib import Path
 
 import casadi as ca
 
+from codegen.build import BUILD
 from design.params import Params
 
 from .layout import Config, c_param_names, input_names, rec_names, state_names
 from .model import build
 
 ROOT = Path(__file__).resolve().parents[2]
-CACHE_DIR = ROOT / "build" / "fastsim"
+CACHE_DIR = BUILD / "fastsim"  # build/ of the source tree; of the current directory in an installed copy
 
 # -fno-semantic-interposition lets gcc inline the generated helpers (casadi_sq, ...) in a -fPIC library;
 # -fno-math-errno inlines sqrt (NaN semantics unchanged). No -march=native: a shared cache may serve other CPUs.

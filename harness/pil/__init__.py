@@ -2,7 +2,7 @@
 
 The target side (images, semihosting protocol, QEMU) is ``codegen.pil``; this package records the
 SIL trajectories, runs them in lockstep and in closed loop with harness.simulate's plant, counts the
-instructions per step and writes docs/pil_report.md.
+instructions per step and writes pil_report.md (report/pil/; ``make publish``: docs/).
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ import tomllib
 from collections.abc import Callable
 from pathlib import Path
 
-from codegen.cli import Parser
+from codegen.cli import Parser, output_dir, positive_float
+from codegen.publish import inputs_digest, report_dir, write_stamped
 from design import params as params_mod
 
 from .figure import plot
@@ -42,8 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", type=Path, default=params_mod.DEFAULT_PATH, help="parameter file (TOML)")
     ap.add_argument("--write", action="store_true", help="write the chosen values into the parameter file")
     ap.add_argument("--quick", action="store_true", help="3 candidates, runs of t_F + 0.3 s (for the test)")
-    ap.add_argument("--out", type=Path, default=Path("docs"), help="directory for tune.md and figures/")
-    ap.add_argument("--duration", type=float, default=None, help="seconds per run, every case (default 6)")
+    ap.add_argument("--out", type=output_dir, default=report_dir("tune"),
+                    help="directory for tune.md and figures/ (default report/tune; `make publish`: docs)")
+    ap.add_argument("--duration", type=positive_float("s"), default=None,
+                    help="seconds per run, every case (default 6)")
     args = ap.parse_args(argv)
     try:
         res = tune(args.params, quick=args.quick, duration=args.duration)
@@ -51,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         fig = args.out / FIGURE
         plot(res, fig)
         md = args.out / "tune.md"
-        md.write_text(markdown(res))
+        write_stamped(md, markdown(res), inputs_digest(args.params))
         print(report_text(res))
         print(f"wrote {md} and {fig}; tuning took {res.runtime:.0f} s")
         lines = "\n".join(f"  [{s}] {k} = {format_value(v)}" for (s, k), v in res.values.items())
