@@ -58,6 +58,7 @@ from design.enclosure import (
 from design.interval import Interval, interval_eval
 from design.lie import is_identically_zero, lie
 from design.params import Params
+from design.plant import FRICTION_NAMES
 from design.valve import characteristic
 
 # Re-exported: the report dataclasses and the interval machinery lived here before they got their own modules.
@@ -91,6 +92,15 @@ def _u_free(terms: ActuatorTerms) -> bool:
         free.append(not ca.depends_on(e, u))
         e = lie(e, rhs, m.x)  # F treated as constant: its derivatives cannot carry u
     return all(free) and bool(ca.depends_on(e, u))
+
+
+def _phi_friction_free(params: Params) -> bool:
+    """Phi, built with symbols for the friction parameters, does not depend on them: the friction acts
+    through f only (g[2] = 0), so one proof holds for every friction the step may be retuned to."""
+    th = ca.SX.sym("friction", len(FRICTION_NAMES))
+    t = actuator_terms(params, params.controller.decomposition,
+                       friction={n: th[i] for i, n in enumerate(FRICTION_NAMES)})
+    return not ca.depends_on(t.nf.Phi, th)
 
 
 def _initial_boxes(p_lo: float, p_hi: float, v_max: float, y_max: float, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -229,8 +239,9 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
     vol = sum(float(np.sum(np.prod((u_hi - u_lo)[[0, 1, 3]], axis=0))) for u_lo, u_hi in unproved)
     fraction = 1.0 - vol / (span * span * 2 * y_lim) / 2
 
+    friction_free = _phi_friction_free(params)
     symbolic_ok = (nf.r == 3 and lg_h_zero and lg_lfh_zero and not is_identically_zero(nf.lglf[2])
-                   and _u_free(terms))
+                   and _u_free(terms) and friction_free)
     band, band_proved = _model_band(params, phi_fns, box, sub, all(u_lo.shape[1] == 0 for u_lo, _ in unproved))
     ends = np.array([dom.p_min, dom.p_max])
     ch = characteristic(params, ends)
@@ -243,6 +254,7 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
         lg_lfh_zero=lg_lfh_zero,
         lglf2h_nonzero=not is_identically_zero(nf.lglf[2]),
         u_free_derivatives=_u_free(terms),
+        phi_friction_free=friction_free,
         model_band=band,
         model_band_source=cert.model_band,
         passed=symbolic_ok and band_proved,

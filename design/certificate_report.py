@@ -99,6 +99,9 @@ class Certificate:
         Fraction of the domain's volume covered by proved boxes, both signs (dimensionless, 0..1).
     boxes : int
         Leaf boxes of the proofs, both signs (dimensionless).
+    phi_friction_free : bool
+        Phi, built with symbols for the friction parameters, does not depend on them, so the bound
+        holds whatever friction the step is retuned to.
     model_band : dict of str to list of float
         The box the step clamps its model to (keys and units of ``domain``): the domain, or with
         ``model_band_source = "certified"`` the certified pressure band; empty when none is certified.
@@ -121,6 +124,7 @@ class Certificate:
     certified_subdomain: dict[str, list[float]]
     certified_fraction: float
     boxes: int
+    phi_friction_free: bool
     model_band: dict[str, list[float]]
     model_band_source: str
     passed: bool
@@ -165,6 +169,7 @@ class Certificate:
             "certified_subdomain": self.certified_subdomain,
             "certified_fraction": self.certified_fraction,
             "interval_boxes": self.boxes,
+            "phi_friction_free": self.phi_friction_free,
             "model_band": self.model_band,
             "model_band_source": self.model_band_source,
             "passed": self.passed,
@@ -198,6 +203,7 @@ def format_certificate(c: Certificate) -> str:
         f"  L_g L_f^2 h    not identically zero: {c.lglf2h_nonzero}",
         f"  y, y', y'' free of u; y''' depends on u: {c.u_free_derivatives}",
         f"  => relative degree r = {c.relative_degree}",
+        f"  Phi free of the friction parameters (b_v, F_c, F_s, v_s, v_w; symbolic): {c.phi_friction_free}",
         "  Phi = L_g L_f^2 h [(m/s^3)/V]: sampled and certified bounds of its minimum",
     ]
     for s in c.signs:
@@ -275,7 +281,7 @@ def verdict(c: Certificate) -> str:
     """
     bar = 1e5
     symbolic = c.relative_degree == 3 and c.lg_h_zero and c.lg_lfh_zero and c.lglf2h_nonzero \
-        and c.u_free_derivatives
+        and c.u_free_derivatives and c.phi_friction_free
     if c.passed:
         return (f"PASS: relative degree 3, and Phi >= {c.phi_min_bound:g} (m/s^3)/V proved on the model band "
                 f"{_band_text(c)}")

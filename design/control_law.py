@@ -32,6 +32,7 @@ from design import estimator, guard, nominal, observer, plan, recovery, tunable
 from design.derived import actuator_terms
 from design.guard import Guard, measured_fields, model_point, validate  # noqa: F401  (re-exported)
 from design.params import Params
+from design.plant import FRICTION_NAMES
 from design.signals import *  # noqa: F403  (the step's signal names, units and status bits, re-exported)
 from design.signals import (
     K_CLAMP,
@@ -148,7 +149,8 @@ def _step(params: Params, kind: str, path: str) -> ca.Function:
     cp, dom = params.controller, params.domain
     par, P = tunable.symbols(params, kind)
     g, rp, ep = _tuned(params, P)
-    terms = actuator_terms(params, cp.decomposition)
+    # The friction parameters are run-time tunables: the Lie engine works on their symbols.
+    terms = actuator_terms(params, cp.decomposition, friction={n: P[n] for n in FRICTION_NAMES})
     x_sym, su_sym = terms.model.x, terms.model.su
     Ts = cp.Ts
     state = ca.SX.sym("state", len(STATE_NAMES))
@@ -163,7 +165,9 @@ def _step(params: Params, kind: str, path: str) -> ca.Function:
         mode = ca.SX(MODE_PLAN)
     else:
         raise ValueError(f"path = {path!r}: allowed values are ['full', 'plan']")
-    meas, ref = gd.meas, gd.ref
+    ref = gd.ref
+    # Calibrated pressures: the guard checks the raw readings, the model uses the corrected ones.
+    meas = ca.vertcat(gd.meas[0] - P["p_N_offset"], gd.meas[1] - P["p_P_offset"], gd.meas[2:])
     ok = guard.land(gd.meas_ok, gd.ref_ok)
     # After a fallback the estimator's prior is stale by the gap (it was held): restart it from
     # the measured position, as at init (the proposed law re-plans in recovery anyway).

@@ -43,8 +43,9 @@ DECOMPOSITIONS: dict[str, dict[str, str]] = {
 class ActuatorTerms:
     """Normal-form terms of the actuator as expressions and Functions.
 
-    ``Phi(x, su)``, ``Psi(x)`` and ``Lambda(F, dF)`` with x = [p_N, p_P, v, y] [Pa, Pa, m/s, m],
-    su = sign u, F [N], dF [N/s]; results in m/s^3 per V (Phi) or m/s^3.
+    ``Phi(x, su)``, ``Psi(x)`` and ``Lambda([F, dF], x)`` with x = [p_N, p_P, v, y] [Pa, Pa, m/s, m],
+    su = sign u, F [N], dF [N/s]; results in m/s^3 per V (Phi) or m/s^3. Built with friction symbols,
+    each also takes them as a last input ``friction``.
 
     For a decomposition with signals, ``Psi`` takes them after x, in the order of ``signals``:
     ``Psi(x, a)`` with a [m/s^2] for ``"acceleration"``; ``nf.Psi`` is then an SX in ``model.x``
@@ -62,7 +63,7 @@ class ActuatorTerms:
     Psi : casadi.Function
         (x, signals) -> Psi [m/s^3], without :math:`-y_{ref}^{(3)}`.
     Lambda : casadi.Function
-        [F [N], dF [N/s]] -> Lambda [m/s^3].
+        ([F [N], dF [N/s]], x) -> Lambda [m/s^3] (x matters with nonlinear friction and eq. (3)).
     decomposition : str
         Key of :data:`DECOMPOSITIONS`.
     signals : tuple of str
@@ -116,16 +117,21 @@ class ActuatorTerms:
         return self.signal("a")
 
 
-def actuator_terms(params: Params, decomposition: str = "model") -> ActuatorTerms:
+def actuator_terms(params: Params, decomposition: str = "model",
+                   friction: dict[str, ca.SX] | None = None) -> ActuatorTerms:
     """Run the Lie engine on eq. (1) with h = y and the F_ext direction d.
 
     Parameters
     ----------
     params : Params
-        Plant constants and flow fits.
+        Plant constants, friction and flow fits.
     decomposition : str, optional
         A key of :data:`DECOMPOSITIONS`: ``"model"`` (default, the paper's eq. (3)) or
         ``"acceleration"`` (a signal for dv/dt is available).
+    friction : dict of str to casadi.SX, optional
+        Symbols for the friction parameters (:data:`design.plant.FRICTION_NAMES`), as the step's
+        run-time parameters; the Functions then take them as a last input ``friction``. Default: the
+        file's numbers.
 
     Returns
     -------
@@ -144,7 +150,7 @@ def actuator_terms(params: Params, decomposition: str = "model") -> ActuatorTerm
     """
     if decomposition not in DECOMPOSITIONS:
         raise ValueError(f"decomposition = {decomposition!r}: allowed values are {sorted(DECOMPOSITIONS)}")
-    m = actuator(params)
+    m = actuator(params, friction)
     if decomposition == "model":
         nf = normal_form(m.f, m.g, m.h, m.x, d=m.d)
     else:
@@ -157,14 +163,17 @@ def actuator_terms(params: Params, decomposition: str = "model") -> ActuatorTerm
     # Signal names in the order of nf.signals (ascending state index).
     names = tuple(nf.signals[j].name() for j in range(nf.signals.numel()))
     F, dF = nf.w[0], nf.w[1]
+    th_in, th_name = ([ca.vertcat(*friction.values())], ["friction"]) if friction else ([], [])
     return ActuatorTerms(
         model=m,
         nf=nf,
-        Phi=ca.Function("Phi", [m.x, m.su], [nf.Phi], ["x", "su"], ["Phi"]),
-        Psi=ca.Function("Psi", [m.x, *(nf.signals[j] for j in range(len(names)))], [nf.Psi], ["x", *names],
-                        ["Psi"]),
-        Lambda=ca.Function("Lambda", [ca.vertcat(F, dF)],
-                           [ca.substitute(nf.Lambda, nf.w[2:], ca.SX.zeros(nf.w.numel() - 2))], ["F"], ["Lambda"]),
+        Phi=ca.Function("Phi", [m.x, m.su, *th_in], [nf.Phi], ["x", "su", *th_name], ["Phi"]),
+        Psi=ca.Function("Psi", [m.x, *(nf.signals[j] for j in range(len(names))), *th_in], [nf.Psi],
+                        ["x", *names, *th_name], ["Psi"]),
+        # With nonlinear friction, eq. (3)'s Lambda = (b_v + F_f'(v)) F/M^2 - F'/M depends on v.
+        Lambda=ca.Function("Lambda", [ca.vertcat(F, dF), m.x, *th_in],
+                           [ca.substitute(nf.Lambda, nf.w[2:], ca.SX.zeros(nf.w.numel() - 2))],
+                           ["F", "x", *th_name], ["Lambda"]),
         decomposition=decomposition,
         signals=names,
     )

@@ -62,6 +62,8 @@ import scipy.linalg as sla
 
 from design.params import Estimator
 
+SM_FLOOR = 0.5  # 1: floor of 1 - c^T B_d in the implicit known-jerk update
+
 KINDS = ("measured", "levant", "eso")
 LEVANT_LAMBDA = (2.0, 2.12, 1.1)  # lambda_2, lambda_1, lambda_0 of spec section 8 (order 2)
 N_STATE = 5  # estimator block of the controller state: y_hat, v_hat, a_hat, w_hat, dw_hat (prior for the sample)
@@ -281,7 +283,8 @@ def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Esti
     .. math:: x^-_{k+1} = A_d \\hat x_k + B_d (j_k - c^T \\hat x_k + c^T x^-_{k+1}),
 
     solved by Sherman-Morrison; 1 - c^T B_d >= 1 because the spring and the damping terms
-    have c_v, c_a <= 0 (the y term, through the volumes, is O(1e-4) at 1 ms).
+    have c_v, c_a <= 0 (the y term, through the volumes, is O(1e-4) at 1 ms). On the falling
+    branch of a Stribeck friction c_a > 0; the denominator is floored at :data:`SM_FLOOR`.
 
     Parameters
     ----------
@@ -342,5 +345,6 @@ def propagate(kind: str, est: Estimator, Ts: float, xe: ca.SX, y: ca.SX, e: Esti
             return ca.mtimes(ca.DM(Ad), x) + ca.DM(Bd) * jerk
         c = ca.horzcat(ca.reshape(jerk_grad, 1, 3), ca.SX.zeros(1, N_STATE - 3))
         z = ca.mtimes(ca.DM(Ad), x) + ca.DM(Bd) * (jerk - ca.mtimes(c, x))
-        return z + ca.DM(Bd) * (ca.mtimes(c, z) / (1.0 - ca.mtimes(c, ca.DM(Bd))))
+        # Stribeck friction has a falling branch (c_a > 0): keep the denominator away from 0 there.
+        return z + ca.DM(Bd) * (ca.mtimes(c, z) / ca.fmax(1.0 - ca.mtimes(c, ca.DM(Bd)), SM_FLOOR))
     raise ValueError(f"estimator.kind = {kind!r}: allowed values are {list(KINDS)}")

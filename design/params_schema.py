@@ -34,10 +34,14 @@ V0_LENGTH_STROKES = 10.0
 UNIT_HINT = "a physical range: is the value in the unit shown?"
 
 
-def _f(unit: str, lo: float = -INF, hi: float = INF, *, lo_open: bool = False, doc: str = "", hint: str = "") -> Any:
+def _f(unit: str, lo: float = -INF, hi: float = INF, *, lo_open: bool = False, doc: str = "", hint: str = "",
+       default: float | None = None) -> Any:
     """Field with unit, allowed range ``[lo, hi]`` (``(lo, hi]`` if lo_open), meaning ``doc`` and a ``hint``
-    the range error adds."""
-    return field(metadata={"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc, "hint": hint})
+    the range error adds; with ``default``, the key may be left out of the file."""
+    meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc, "hint": hint}
+    if default is not None:
+        meta["default"] = default
+    return field(metadata=meta)
 
 
 def _pos(unit: str, doc: str) -> Any:
@@ -88,6 +92,10 @@ class Plant:
     """
 
     b_v: float = _f("N/(m/s)", 0.0, doc="viscous friction coefficient")
+    F_c: float = _f("N", 0.0, 1.0e4, default=0.0, doc="Coulomb (sliding) friction force of the seals")
+    F_s: float = _f("N", 0.0, 1.0e4, default=0.0, doc="static (breakaway) friction force, the Stribeck peak at v = 0")
+    v_s: float = _f("m/s", 1.0e-4, 1.0, default=0.01, doc="Stribeck velocity: the peak F_s decays to F_c over it")
+    v_w: float = _f("m/s", 1.0e-4, 0.1, default=2.0e-3, doc="width of the smooth sign v / sqrt(v^2 + v_w^2)")
     k: float = _f("1", 1.0, 1.67, doc="polytropic constant")
     r: float = _pos("J/(kg K)", "perfect gas constant")
     T: float = _pos("K", "supply temperature")
@@ -164,6 +172,10 @@ class Controller:
     decomposition: str = _choice(("model", "acceleration"), "what Psi contains (eq. (3) or a)")
     gain_condition: str = _choice(("enforce", "waive"), "eq. (13) on k1, k2, rho: a load error unless waived",
                                   default="enforce")
+    p_N_offset: float = _f("Pa", -1.0e5, 1.0e5, default=0.0,
+                           doc="calibration offset of the p_N sensor, subtracted from its reading")
+    p_P_offset: float = _f("Pa", -1.0e5, 1.0e5, default=0.0,
+                           doc="calibration offset of the p_P sensor, subtracted from its reading")
 
 
 @_documented

@@ -2,18 +2,22 @@
 
 The generated step reads these from a caller-owned parameter struct instead of baking them in,
 so a retuned library runs exactly the arithmetic of a library regenerated with the same values.
-What stays baked is structural: the plant model and flow fits (the certificate holds for them
-only), the sample period, the t_F range the init's binary powering covers, and the estimator
-and observer kinds.
+What stays baked is structural: the plant model's geometry and flow fits (the certificate holds for
+them only), the sample period, the t_F range the init's binary powering covers, and the estimator
+and observer kinds. The seal friction is tunable: Phi does not depend on it (``design.certificate``
+checks that), so the certificate holds for every value.
 
-Three groups:
+Four groups:
 
 - gains and limits from the parameter file, with the range its loader enforces
   (``design.params``), e.g. ``k1``, ``guard.p_lo``;
 - the nominal design's matrices, computed from ``controller.Q_diag`` and ``controller.Ts``
   (``design.nominal``): feedback gain, delta transition, the sampled loop's (A_cl, G S, S)
   for the init's plan, and the recovery re-plan gain and horizon;
-- the ESO's steady-state Kalman gain (``design.estimator.eso_gain``) or Levant's L.
+- the ESO's steady-state Kalman gain (``design.estimator.eso_gain``) or Levant's L;
+- the seal friction of the model (``design.plant.FRICTION_NAMES``: b_v, F_c, F_s, v_s, v_w) and the
+  pressure sensors' calibration offsets, last, so identifying them on a bench
+  (``python -m harness.identify``) retunes the library without regenerating.
 
 Matrices are stored column-major (CasADi's order), as ``values`` returns them.
 """
@@ -27,7 +31,8 @@ import casadi as ca
 import numpy as np
 
 from design import estimator, nominal, plan
-from design.params import Controller, Guard, Params, Recovery
+from design.params import Controller, Guard, Params, Plant, Recovery
+from design.plant import FRICTION_NAMES
 
 KINDS = ("proposed", "ism")
 
@@ -74,6 +79,9 @@ def _matrix(name: str, n: int, unit: str, doc: str) -> Tunable:
     return Tunable(name, n, unit, -math.inf, math.inf, False, doc)
 
 
+_FRICTION = tuple(_field(Plant, n, "seal friction of the model (design.plant.friction_force)") for n in FRICTION_NAMES)
+_OFFSETS = tuple(_field(Controller, n, "pressure-sensor calibration, subtracted from the reading")
+                 for n in ("p_N_offset", "p_P_offset"))
 _GUARD = tuple(_field(Guard, f.name, "guard limit (design.control_law.validate)", "guard_") for f in fields(Guard))
 _RECOVERY = tuple(_field(Recovery, n, "recovery law (design.recovery)", "rec_")
                   for n in ("k_p", "k_v", "k_a", "v_lim", "a_lim", "exit_sigma", "exit_dsigma", "exit_ddsigma",
@@ -125,7 +133,7 @@ def table(params: Params, kind: str) -> tuple[Tunable, ...]:
     out += _GUARD
     if kind == "proposed":
         out += _RECOVERY
-    return out
+    return out + _FRICTION + _OFFSETS
 
 
 def values(params: Params, kind: str) -> dict[str, np.ndarray]:
@@ -169,6 +177,8 @@ def values(params: Params, kind: str) -> dict[str, np.ndarray]:
             v = np.array([getattr(rp, t.name[4:])])
         elif t.name == "L":
             v = np.array([ep.L])
+        elif t.name in FRICTION_NAMES:
+            v = np.array([getattr(params.plant, t.name)])
         else:
             v = np.array([getattr(cp, t.name)])
         if v.shape != (t.size,):

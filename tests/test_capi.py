@@ -83,13 +83,15 @@ def dll() -> ctypes.CDLL:
 
 @pytest.fixture(scope="module")
 def retuned(tmp_path_factory: pytest.TempPathFactory) -> tuple[params.Params, ctypes.CDLL]:
-    """Other values of every kind of tunable (gains, Q, the ESO's q_w, guard, recovery), regenerated and built."""
+    """Other values of every kind of tunable (gains, Q, the ESO's q_w, guard, recovery, friction), regenerated and
+    built."""
     cp, ep = P.controller, P.estimator
     q = dataclasses.replace(
         P, controller=dataclasses.replace(cp, k1=350.0, k2=1800.0, z_extrapolation=0.8, phi_floor=40.0,
-                                          Q_diag=(1e6, 1e4, 1e2), K_ism=120.0),
+                                          Q_diag=(1e6, 1e4, 1e2), K_ism=120.0, p_N_offset=-2e3, p_P_offset=3e3),
         estimator=dataclasses.replace(ep, q_w=3e5), guard=dataclasses.replace(P.guard, ref_jump=0.004),
-        recovery=dataclasses.replace(P.recovery, k_p=4.0, t_replan=1.5, y_contact=0.0733))
+        recovery=dataclasses.replace(P.recovery, k_p=4.0, t_replan=1.5, y_contact=0.0733),
+        plant=dataclasses.replace(P.plant, b_v=60.0, F_c=40.0, F_s=60.0, v_s=0.02, v_w=3e-3))
     d = tmp_path_factory.mktemp("retuned")
     write_tree(render(q).files, d / "generated")
     lib = build.build_library("gcc", d / "generated", d / "build")
@@ -164,8 +166,10 @@ def test_plan_kernel_equals_the_full_step_where_the_verdict_holds() -> None:
             for f, g in zip(full, plan, strict=True):
                 assert bits_equal(np.array(f), np.array(g))
         assert hits > 200
-        # The normal path leaves out what it does not need (the figures of generated/SUMMARY.txt).
-        assert ctrl.plan_p.n_instructions() < 0.75 * ctrl.step_p.n_instructions()
+        # The normal path leaves out what it does not need (the figures of generated/SUMMARY.txt): the guard's
+        # stand-ins, the fallback, the contact handling (and for the proposed law the recovery law) are more than
+        # 100 instructions in either kernel; the law, the model and the estimator are common to both paths.
+        assert ctrl.plan_p.n_instructions() < ctrl.step_p.n_instructions() - 100
 
 
 def _zero_fields(out: ctypes.Structure) -> list[float]:

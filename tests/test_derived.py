@@ -93,14 +93,14 @@ def test_lambda_closed_form(p: Params, terms: derived.ActuatorTerms) -> None:
     rng = np.random.default_rng(10)
     F = rng.uniform(-3000, 3000, N_POINTS)
     dF = rng.uniform(-3000, 3000, N_POINTS)
-    got = np.asarray(terms.Lambda.map(N_POINTS)(np.vstack([F, dF]))).ravel()
+    got = np.asarray(terms.Lambda.map(N_POINTS)(np.vstack([F, dF]), np.zeros((4, N_POINTS)))).ravel()
     M, b_v = p.plant.M, p.plant.b_v
     want = closed_form_lambda(p, F, dF)
     # Spec section 3: Lambda = b_v F / M^2 - F' / M (two terms of either sign: tolerance on their size).
     scale = np.abs(b_v * F / M**2) + np.abs(dF / M)
     np.testing.assert_array_less(np.abs(got - want), 1e-12 * scale)
     # Spec section 9: F = 500 sin(0.5 t) gives Lambda(0) = -F'(0)/M = -73.5 m/s^3.
-    np.testing.assert_allclose(float(terms.Lambda([0.0, 250.0])), -250.0 / 3.4, rtol=1e-14)
+    np.testing.assert_allclose(float(terms.Lambda([0.0, 250.0], [3e5, 3e5, 0.0, 0.0])), -250.0 / 3.4, rtol=1e-14)
 
 
 def test_lambda_does_not_depend_on_state(terms: derived.ActuatorTerms) -> None:
@@ -160,7 +160,7 @@ def test_decomposition_metadata(terms: derived.ActuatorTerms, accel: derived.Act
     assert accel.nf.available == (2,)
     assert accel.a.is_symbolic() and accel.a.name() == "a"
     assert accel.Psi.n_in() == 2 and accel.Psi.name_in() == ["x", "a"] and accel.Psi.nnz_in(0) == 4
-    assert accel.Lambda.name_in() == terms.Lambda.name_in() == ["F"]
+    assert accel.Lambda.name_in() == terms.Lambda.name_in() == ["F", "x"]
     with pytest.raises(ValueError, match=r"allowed values are \[\]"):
         terms.signal("a")  # the model decomposition has no signal
 
@@ -190,11 +190,11 @@ def test_lambda_accel_closed_form(p: Params, accel: derived.ActuatorTerms) -> No
     rng = np.random.default_rng(23)
     F = rng.uniform(-3000, 3000, N_POINTS)
     dF = rng.uniform(-3000, 3000, N_POINTS)
-    got = np.asarray(accel.Lambda.map(N_POINTS)(np.vstack([F, dF]))).ravel()
+    got = np.asarray(accel.Lambda.map(N_POINTS)(np.vstack([F, dF]), np.zeros((4, N_POINTS)))).ravel()
     # closed_form_lambda_accel: Lambda_a = -F'/M, a single term, so a plain relative tolerance.
     np.testing.assert_allclose(got, closed_form_lambda_accel(p, dF), rtol=1e-14, atol=0)
     # Spec section 9: F = 500 sin(0.5 t) has F'(0) = 250 N/s: Lambda_a = -250/3.4 m/s^3, whatever F is.
-    np.testing.assert_allclose(float(accel.Lambda([123.0, 250.0])), -250.0 / 3.4, rtol=1e-14)
+    np.testing.assert_allclose(float(accel.Lambda([123.0, 250.0], [3e5, 3e5, 0.1, 0.0])), -250.0 / 3.4, rtol=1e-14)
 
 
 def test_accel_decomposition_matches_eq3(p: Params, terms: derived.ActuatorTerms,
@@ -207,8 +207,8 @@ def test_accel_decomposition_matches_eq3(p: Params, terms: derived.ActuatorTerms
     dF = rng.uniform(-3000, 3000, N_POINTS)
     a_true = closed_form_accel(p, X, F)
     W = np.vstack([F, dF])
-    lhs = np.asarray(accel.Psi.map(N_POINTS)(X, a_true)).ravel() + np.asarray(accel.Lambda.map(N_POINTS)(W)).ravel()
-    rhs = np.asarray(terms.Psi.map(N_POINTS)(X)).ravel() + np.asarray(terms.Lambda.map(N_POINTS)(W)).ravel()
+    lhs = np.asarray(accel.Psi.map(N_POINTS)(X, a_true)).ravel() + np.asarray(accel.Lambda.map(N_POINTS)(W, X)).ravel()
+    rhs = np.asarray(terms.Psi.map(N_POINTS)(X)).ravel() + np.asarray(terms.Lambda.map(N_POINTS)(W, X)).ravel()
     # Rounding bound relative to the size of every term on both sides.
     M, b_v = p.plant.M, p.plant.b_v
     scale = (np.sum(np.abs(closed_form_psi_terms(p, X)), axis=0)
