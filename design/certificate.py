@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import casadi as ca
@@ -92,6 +93,70 @@ def _u_free(terms: ActuatorTerms) -> bool:
         free.append(not ca.depends_on(e, u))
         e = lie(e, rhs, m.x)  # F treated as constant: its derivatives cannot carry u
     return all(free) and bool(ca.depends_on(e, u))
+
+
+@dataclass(frozen=True)
+class SupplyProof:
+    """Phi >= phi_min over a range of supply pressures (``valve.p_s_min`` < ``valve.p_s``).
+
+    Attributes
+    ----------
+    p_s_range : (float, float)
+        The supply range [Pa].
+    proved : bool
+        Phi >= phi_min on every chamber pressure in [domain.p_min, p_s] and every p_s of the range, both signs.
+    min_lower, min_upper : float
+        Bracket of the minimum of the relaxation (:func:`_supply_proof`), a lower bound of Phi over the set,
+        [(m/s^3)/V].
+    min_point : dict of str to float
+        Where ``min_upper`` is taken, in the relaxation's coordinates: {p_N, p_P [Pa] (the supply chamber's
+        entry is r = p p_s0 / p_s), y [m], p_s [Pa] (p_s_min)}.
+    boxes : int
+        Leaf boxes of the proof, both signs.
+    """
+
+    p_s_range: tuple[float, float]
+    proved: bool
+    min_lower: float
+    min_upper: float
+    min_point: dict[str, float]
+    boxes: int
+
+
+def _supply_proof(params: Params, min_tol: float) -> SupplyProof | None:
+    """The proof over the supply range, on a relaxation that is again the fixed-supply box problem.
+
+    Phi is eq. (3)'s :math:`\\frac{S k r T}{M}\\big(\\psi(p_P, s)/V_P + \\psi(p_N, -s)/V_N\\big)`, positive volumes
+    (the loader checks V0 > S y_max). At a supply p_s the supply port's gain is
+    :math:`\\lambda\\, \\psi_{fit}(r, +)` with :math:`\\lambda = p_s / p_{s0}` and :math:`r = p / \\lambda`
+    (:func:`design.plant.supply_flows`); the step clamps p to [p_min, p_s], so r lies in
+    [p_min / lambda, p_s0], inside the fit's domain [p_min, p_max], where psi_fit(+) > 0 (the loader checks
+    fit.psi_positive_bar). So Phi >= the fixed-supply Phi with psi_fit(+) scaled by lambda_min = p_s_min / p_s0,
+    at the point (r, p of the other chamber, y) of the domain: proving Phi_lambda_min >= phi_min on the
+    domain proves Phi >= phi_min for every supply of the range.
+    """
+    vp, cert = params.valve, params.certificate
+    if vp.p_s_min >= vp.p_s:
+        return None
+    fit = params.fit
+    assert fit is not None
+    lam = vp.p_s_min / vp.p_s
+    relaxed = replace(params, fit=replace(fit, psi_pos=tuple(lam * c for c in fit.psi_pos)))
+    terms = actuator_terms(relaxed, params.controller.decomposition)
+    dom = params.domain
+    boxes = _initial_boxes(dom.p_min, dom.p_max, dom.v_max, dom.y_max, cert.boxes)
+    proved, leaves, best = True, 0, None
+    for sgn in (1, -1):
+        f = ca.Function("Phi_supply", [terms.model.x],
+                        [ca.simplify(ca.substitute(terms.nf.Phi, terms.model.su, ca.SX(sgn)))])
+        _, _, b_lo, ok = prove_lower_bound(f, *boxes, cert.phi_min)
+        proved, leaves = proved and bool(np.all(ok)), leaves + len(b_lo)
+        mb = bound_minimum(f, *boxes, tol=min_tol)
+        if best is None or mb.upper < best.upper:
+            best = mb
+    assert best is not None
+    return SupplyProof(p_s_range=(vp.p_s_min, vp.p_s), proved=proved, min_lower=best.lower, min_upper=best.upper,
+                       min_point={**_state(best.upper_point), "p_s": vp.p_s_min}, boxes=leaves)
 
 
 def _phi_friction_free(params: Params) -> bool:
@@ -243,6 +308,7 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
     symbolic_ok = (nf.r == 3 and lg_h_zero and lg_lfh_zero and not is_identically_zero(nf.lglf[2])
                    and _u_free(terms) and friction_free)
     band, band_proved = _model_band(params, phi_fns, box, sub, all(u_lo.shape[1] == 0 for u_lo, _ in unproved))
+    supply = _supply_proof(params, min_tol)
     ends = np.array([dom.p_min, dom.p_max])
     ch = characteristic(params, ends)
     truth = {"psi_pos_at_p_max": float(ch["psi_pos"][1]), "psi_neg_at_p_min": float(ch["psi_neg"][0])}
@@ -257,7 +323,8 @@ def certify(params: Params, min_tol: float = MIN_TOL) -> Certificate:
         phi_friction_free=friction_free,
         model_band=band,
         model_band_source=cert.model_band,
-        passed=symbolic_ok and band_proved,
+        passed=symbolic_ok and band_proved and (supply is None or supply.proved),
+        supply=supply,
         phi_min_bound=cert.phi_min,
         signs=(signs[0], signs[1]),
         domain=box,

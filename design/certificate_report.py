@@ -107,6 +107,9 @@ class Certificate:
         ``model_band_source = "certified"`` the certified pressure band; empty when none is certified.
     model_band_source : str
         ``"domain"`` or ``"certified"`` (``[certificate] model_band``).
+    supply : SupplyProof or None
+        The proof over the supply range (``design.certificate.SupplyProof``) when ``valve.p_s_min`` <
+        ``valve.p_s``; None for a fixed supply.
     passed : bool
         The verdict: relative degree 3 shown symbolically and Phi >= ``phi_min_bound`` proved on all of
         ``model_band``, both signs.
@@ -128,6 +131,7 @@ class Certificate:
     model_band: dict[str, list[float]]
     model_band_source: str
     passed: bool
+    supply: Any = None
 
     def as_json(self) -> dict[str, Any]:
         """The certificate as a JSON-ready dict.
@@ -173,6 +177,10 @@ class Certificate:
             "model_band": self.model_band,
             "model_band_source": self.model_band_source,
             "passed": self.passed,
+            "supply": None if self.supply is None else {
+                "p_s_range": list(self.supply.p_s_range), "proved": self.supply.proved,
+                "min_lower": self.supply.min_lower, "min_upper": self.supply.min_upper,
+                "min_point": self.supply.min_point, "boxes": self.supply.boxes},
             "verdict": verdict(self),
             "domain": self.domain,
             "truth_psi_at_ends": self.truth_psi_at_ends,
@@ -233,6 +241,14 @@ def format_certificate(c: Certificate) -> str:
     lines.append(f"  certified boxes: {percent_floor(c.certified_fraction)} of the domain "
                  f"(Phi >= {c.phi_min_bound:g}, both signs)")
     lines.append("  model band (the step clamps its model's pressures to it): " + _band_text(c))
+    if c.supply is not None:
+        sp, pt = c.supply, c.supply.min_point
+        lines.append(f"  supply p_s in [{sp.p_s_range[0] / bar:g}, {sp.p_s_range[1] / bar:g}] bar (run-time tunable; "
+                     f"the model's pressures clamped to [p_min, p_s]): Phi >= {c.phi_min_bound:g} "
+                     f"{'proved' if sp.proved else 'NOT proved'} ({sp.boxes} leaf boxes); min Phi >= the relaxation's "
+                     f"min in "
+                     f"[{sp.min_lower:.4f}, {sp.min_upper:.4f}] at p_s = {pt['p_s'] / bar:.3f} bar, "
+                     f"p_N = {pt['p_N'] / bar:.3f} bar, p_P = {pt['p_P'] / bar:.3f} bar, y = {pt['y'] * 1e3:+.2f} mm")
     lines.append(verdict(c))
     return "\n".join(lines)
 
@@ -283,10 +299,20 @@ def verdict(c: Certificate) -> str:
     symbolic = c.relative_degree == 3 and c.lg_h_zero and c.lg_lfh_zero and c.lglf2h_nonzero \
         and c.u_free_derivatives and c.phi_friction_free
     if c.passed:
+        supply = ("" if c.supply is None else f", for every supply p_s in [{c.supply.p_s_range[0] / bar:g}, "
+                  f"{c.supply.p_s_range[1] / bar:g}] bar")
         return (f"PASS: relative degree 3, and Phi >= {c.phi_min_bound:g} (m/s^3)/V proved on the model band "
-                f"{_band_text(c)}")
+                f"{_band_text(c)}{supply}")
     if not symbolic:
         return f"FAIL: the relative degree is not shown to be 3 (r = {c.relative_degree})"
+    if c.supply is not None and not c.supply.proved and c.model_band and (c.model_band_source != "domain" or all(
+            s.interval_min >= c.phi_min_bound for s in c.signs)):
+        pt = c.supply.min_point
+        return (f"FAIL: Phi >= {c.phi_min_bound:g} (m/s^3)/V is not proved over the supply range p_s in "
+                f"[{c.supply.p_s_range[0] / bar:g}, {c.supply.p_s_range[1] / bar:g}] bar: min Phi in "
+                f"[{c.supply.min_lower:.4f}, {c.supply.min_upper:.4f}] at p_s = {pt['p_s'] / bar:.3f} bar, "
+                f"p_N = {pt['p_N'] / bar:.3f} bar, p_P = {pt['p_P'] / bar:.3f} bar, y = {pt['y'] * 1e3:+.2f} mm; "
+                "raise valve.p_s_min")
     if not c.model_band:
         return (f"FAIL: certificate.model_band = 'certified', but no pressure band around the domain's centre has "
                 f"Phi >= {c.phi_min_bound:g} (m/s^3)/V proved")

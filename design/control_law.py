@@ -150,7 +150,7 @@ def _step(params: Params, kind: str, path: str) -> ca.Function:
     par, P = tunable.symbols(params, kind)
     g, rp, ep = _tuned(params, P)
     # The friction parameters are run-time tunables: the Lie engine works on their symbols.
-    terms = actuator_terms(params, cp.decomposition, friction={n: P[n] for n in FRICTION_NAMES})
+    terms = actuator_terms(params, cp.decomposition, friction={n: P[n] for n in FRICTION_NAMES}, p_s=P["p_s"])
     x_sym, su_sym = terms.model.x, terms.model.su
     Ts = cp.Ts
     state = ca.SX.sym("state", len(STATE_NAMES))
@@ -233,7 +233,7 @@ def _step(params: Params, kind: str, path: str) -> ca.Function:
     def phi_at(x_model: ca.SX, sign_u: ca.SX) -> ca.SX:
         return ca.substitute(ca.substitute(terms.nf.Phi, su_sym, sign_u), x_sym, x_model)
 
-    x_model = guard.model_point(params, ca.vertcat(meas[0], meas[1], est.v, est.y))
+    x_model = guard.model_point(params, ca.vertcat(meas[0], meas[1], est.v, est.y), P["p_s"])
     Psi = psi_at(x_model, est.a) - ref[3]
     su = ca.if_else(u_tilde - Psi >= 0, 1.0, -1.0)
     Phi = phi_at(x_model, su)
@@ -256,7 +256,7 @@ def _step(params: Params, kind: str, path: str) -> ca.Function:
     # The estimator's prior: the known jerk over the next sample is the model's, Psi + Phi u, with
     # its sensitivity to the estimated y, v, a (the ESO takes that part implicitly).
     lin = ca.SX.sym("lin", 3)  # y, v, a at which the known jerk is linearised
-    x_lin = guard.model_point(params, ca.vertcat(meas[0], meas[1], lin[1], lin[0]))
+    x_lin = guard.model_point(params, ca.vertcat(meas[0], meas[1], lin[1], lin[0]), P["p_s"])
     jerk_lin = psi_at(x_lin, lin[2]) + phi_at(x_lin, su) * u
     jerk_grad = ca.substitute(ca.jacobian(jerk_lin, lin), lin, ca.vertcat(est.y, est.v, est.a))
     xe_next = estimator.propagate(ep.kind, ep, Ts, xe, meas[3], est, u_tilde_applied + ref[3], jerk_grad)

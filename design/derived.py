@@ -118,7 +118,7 @@ class ActuatorTerms:
 
 
 def actuator_terms(params: Params, decomposition: str = "model",
-                   friction: dict[str, ca.SX] | None = None) -> ActuatorTerms:
+                   friction: dict[str, ca.SX] | None = None, p_s: ca.SX | None = None) -> ActuatorTerms:
     """Run the Lie engine on eq. (1) with h = y and the F_ext direction d.
 
     Parameters
@@ -132,6 +132,9 @@ def actuator_terms(params: Params, decomposition: str = "model",
         Symbols for the friction parameters (:data:`design.plant.FRICTION_NAMES`), as the step's
         run-time parameters; the Functions then take them as a last input ``friction``. Default: the
         file's numbers.
+    p_s : casadi.SX, optional
+        A symbol for the supply pressure [Pa] (:func:`design.plant.supply_flows`), taken by the Functions
+        after the friction as ``p_s``. Default: the fit's supply.
 
     Returns
     -------
@@ -150,7 +153,7 @@ def actuator_terms(params: Params, decomposition: str = "model",
     """
     if decomposition not in DECOMPOSITIONS:
         raise ValueError(f"decomposition = {decomposition!r}: allowed values are {sorted(DECOMPOSITIONS)}")
-    m = actuator(params, friction)
+    m = actuator(params, friction, p_s)
     if decomposition == "model":
         nf = normal_form(m.f, m.g, m.h, m.x, d=m.d)
     else:
@@ -164,6 +167,8 @@ def actuator_terms(params: Params, decomposition: str = "model",
     names = tuple(nf.signals[j].name() for j in range(nf.signals.numel()))
     F, dF = nf.w[0], nf.w[1]
     th_in, th_name = ([ca.vertcat(*friction.values())], ["friction"]) if friction else ([], [])
+    if p_s is not None:
+        th_in, th_name = [*th_in, p_s], [*th_name, "p_s"]
     return ActuatorTerms(
         model=m,
         nf=nf,

@@ -233,7 +233,7 @@ def validate(params: Params, meas: ca.SX, ref: ca.SX, g: Any = None) -> Guard:
                  meas=ca.if_else(ok, read(params, meas), safe_meas), ref=ca.if_else(ok, ref, safe_ref))
 
 
-def model_point(params: Params, x: ca.SX) -> ca.SX:
+def model_point(params: Params, x: ca.SX, p_s: ca.SX | float | None = None) -> ca.SX:
     """The plant state where the step evaluates its model: x = [p_N, p_P, v, y] with the
     pressures clamped to the model band (``design.certificate.model_band``: [domain.p_min, domain.p_max]
     [Pa], or the certified sub-band) and y to [-domain.y_max, domain.y_max] [m].
@@ -248,6 +248,9 @@ def model_point(params: Params, x: ca.SX) -> ca.SX:
         Loaded parameters; ``params.domain`` gives p_min, p_max [Pa] and y_max [m].
     x : casadi.SX
         Plant state [p_N, p_P, v, y] [Pa, Pa, m/s, m] (eq. (1) order).
+    p_s : casadi.SX or float, optional
+        The model's supply pressure [Pa]: no chamber is above it, and the scaled supply polynomial
+        (``design.plant.supply_flows``) is fitted up to it only. Default: no such bound.
 
     Returns
     -------
@@ -263,6 +266,8 @@ def model_point(params: Params, x: ca.SX) -> ca.SX:
 
     dom = params.domain
     p_lo, p_hi = model_band(params)
+    if p_s is not None:
+        p_hi = ca.fmin(p_hi, p_s)
 
     def clip(v: ca.SX, lo: float, hi: float) -> ca.SX:
         return ca.fmin(ca.fmax(v, lo), hi)

@@ -87,6 +87,9 @@ def _build(cls: type, table: Any, prefix: str) -> Any:
         if f.name not in table and "default" in f.metadata:
             kwargs[f.name] = f.metadata["default"]
             continue
+        if f.name not in table and "default_from" in f.metadata:
+            kwargs[f.name] = kwargs[f.metadata["default_from"]]  # declared after the field it copies
+            continue
         if f.name not in table:
             raise ValueError(f"{name}: missing key ({f.metadata.get('unit', '')})")
         value = table[f.name]
@@ -132,6 +135,12 @@ def _cross_checks(p: Params) -> None:
         raise ValueError(f"guard.p_lo = {p.guard.p_lo!r} Pa: must be below guard.p_hi = {p.guard.p_hi!r} Pa")
     if v.p_a >= v.p_s:
         raise ValueError(f"valve.p_a = {v.p_a!r} Pa: must be below valve.p_s = {v.p_s!r} Pa")
+    if not max(v.p_a, d.p_min) < v.p_s_min <= v.p_s:
+        raise ValueError(f"valve.p_s_min = {v.p_s_min!r} Pa: allowed range is (max(valve.p_a, domain.p_min), "
+                         f"valve.p_s] = ({max(v.p_a, d.p_min):g}, {v.p_s:g}]")
+    if v.p_s_min < v.p_s and (v.p_s > d.p_max or p.certificate.model_band != "domain"):
+        raise ValueError(f"valve.p_s_min = {v.p_s_min!r} Pa: a supply range needs valve.p_s <= domain.p_max "
+                         f"({v.p_s:g} > {d.p_max:g}?) and certificate.model_band = 'domain'")
     if not c.t_F_min <= c.t_F <= c.t_F_max:
         raise ValueError(
             f"controller.t_F = {c.t_F!r} s: allowed range is [controller.t_F_min, controller.t_F_max]"

@@ -137,7 +137,10 @@ class Valve:
        of components using compressible fluids*.
     """
 
-    p_s: float = _pos("Pa", "supply pressure")
+    p_s: float = _pos("Pa", "supply pressure (the bench valve's, and the one the flow fit was made at)")
+    p_s_min: float = field(metadata={"unit": "Pa", "lo": 0.0, "hi": INF, "lo_open": True, "default_from": "p_s",
+                                     "doc": "lowest supply the controller is certified for: its run-time p_s may "
+                                            "lie in [p_s_min, p_s] (default p_s: a fixed supply)"})
     p_a: float = _pos("Pa", "exhaust (atmospheric) pressure")
     rho0: float = _pos("kg/m^3", "reference density")
     T0: float = _pos("K", "reference temperature")

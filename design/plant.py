@@ -10,7 +10,7 @@ disturbance :math:`F_{ext}` [N]:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 
@@ -21,7 +21,7 @@ from design.valve import bench_flow, polyval
 FRICTION_NAMES = ("b_v", "F_c", "F_s", "v_s", "v_w")
 STATE_NAMES = ("p_N", "p_P", "v", "y")
 # What truth_rhs's spread may override.
-SPREAD_KEYS = ("M", "V0", "S", "T", *FRICTION_NAMES, "phi_scale", "psi_scale")
+SPREAD_KEYS = ("M", "V0", "S", "T", *FRICTION_NAMES, "phi_scale", "psi_scale", "p_s")
 STATE_UNITS = ("Pa", "Pa", "m/s", "m")
 FADE = 0.01  # 1: matched truth plant, fraction of p_s - p_a over which a port's flow fades to 0 at its end
 
@@ -61,7 +61,48 @@ class ControlAffine:
     h: ca.SX
 
 
-def psi_of_sign(params: Params, p: ca.SX, s: ca.SX) -> ca.SX:
+def supply_flows(params: Params, p: ca.SX, p_s: ca.SX | float | None = None) -> tuple[ca.SX, ca.SX]:
+    """Leakage phi(p; p_s) and the supply port's gain psi(p, +; p_s) at a supply p_s other than the fit's.
+
+    The fit was made at ``valve.p_s`` = p_s0. Orifice flow (ISO 6358) is homogeneous of degree 1 in
+    the two pressures, so the supply port's gain scales exactly,
+
+    .. math:: \\psi(p, +; p_s) = \\frac{p_s}{p_{s0}}\\, \\psi_{fit}\\Big(p\\, \\frac{p_{s0}}{p_s}, +\\Big),
+
+    and the exhaust port does not see p_s. The leakage is the same orifice pair at the fraction
+    :math:`\\kappa = C_{leak} u_{max} / C_{max}` of the opening's conductance, so only its supply part
+    changes: :math:`\\varphi(p; p_s) = \\varphi_{fit}(p) + \\kappa\\,(\\psi(p, +; p_s) - \\psi_{fit}(p, +))`.
+    For p <= p_s the argument stays in the fit's range [p_min p_s0 / p_s, p_s0].
+
+    Parameters
+    ----------
+    params : Params
+        Parameters with the ``[fit]`` polynomials and ``[valve]`` (p_s0 = p_s, C_leak, C_max).
+    p : casadi.SX
+        Chamber pressure [Pa].
+    p_s : casadi.SX or float, optional
+        Supply pressure [Pa]; default the fit's, p_s0 (the polynomials as fitted).
+
+    Returns
+    -------
+    phi, psi_pos : casadi.SX
+        Leakage flow [kg/s] and supply-port gain [kg/(s V)].
+
+    References
+    ----------
+    .. [1] ISO 6358-1:2013 (flow proportional to the upstream pressure at a given pressure ratio).
+    .. [2] docs/valve-model.md (the fitted polynomials).
+    """
+    fit, vp = fit_of(params), params.valve
+    if p_s is None:
+        return polyval(fit.phi, p), polyval(fit.psi_pos, p)
+    ratio = vp.p_s / p_s  # the fit's supply over this one
+    psi_pos = polyval(fit.psi_pos, p * ratio) / ratio
+    kappa = vp.C_leak * params.domain.u_max / vp.C_max
+    return polyval(fit.phi, p) + kappa * (psi_pos - polyval(fit.psi_pos, p)), psi_pos
+
+
+def psi_of_sign(params: Params, p: ca.SX, s: ca.SX, p_s: ca.SX | float | None = None) -> ca.SX:
     """psi(p, s) for s in {+1, -1}: the polynomial of the port that ``s`` opens.
 
     Parameters
@@ -72,6 +113,8 @@ def psi_of_sign(params: Params, p: ca.SX, s: ca.SX) -> ca.SX:
         Chamber pressure, Pa (converted to bar by :func:`design.valve.polyval`).
     s : casadi.SX
         sign w of the chamber's voltage, +1 or -1 (dimensionless).
+    p_s : casadi.SX or float, optional
+        Supply pressure [Pa] (:func:`supply_flows`); default the fit's.
 
     Returns
     -------
@@ -84,7 +127,7 @@ def psi_of_sign(params: Params, p: ca.SX, s: ca.SX) -> ca.SX:
        docs/valve-model.md.
     """
     fit = fit_of(params)
-    return 0.5 * (1 + s) * polyval(fit.psi_pos, p) + 0.5 * (1 - s) * polyval(fit.psi_neg, p)
+    return 0.5 * (1 + s) * supply_flows(params, p, p_s)[1] + 0.5 * (1 - s) * polyval(fit.psi_neg, p)
 
 
 def friction_force(v: ca.SX | float, b_v: ca.SX | float, F_c: ca.SX | float, F_s: ca.SX | float,
@@ -93,9 +136,9 @@ def friction_force(v: ca.SX | float, b_v: ca.SX | float, F_c: ca.SX | float, F_s
 
     .. math::
 
-        F_f(v) = b_v v + \Big(F_c + \frac{F_s - F_c}{1 + (v / v_s)^2}\Big)\frac{v}{\sqrt{v^2 + v_w^2}}
+        F_f(v) = b_v v + \\Big(F_c + \\frac{F_s - F_c}{1 + (v / v_s)^2}\\Big)\\frac{v}{\\sqrt{v^2 + v_w^2}}
 
-    The smooth sign :math:`v / \sqrt{v^2 + v_w^2}` and the rational Stribeck peak use only
+    The smooth sign :math:`v / \\sqrt{v^2 + v_w^2}` and the rational Stribeck peak use only
     + - * / and sqrt (correctly rounded in every C library), so the generated step stays bit-identical
     across targets; both are C-infinity, as the relative degree's derivatives need. With
     F_c = F_s = 0 it is the paper's viscous term b_v v.
@@ -167,10 +210,11 @@ def volumes(params: Params, y: ca.SX) -> tuple[ca.SX, ca.SX]:
     return pl.V0 + pl.S * y, pl.V0 - pl.S * y
 
 
-def actuator(params: Params, friction: dict[str, ca.SX] | None = None) -> ControlAffine:
+def actuator(params: Params, friction: dict[str, ca.SX] | None = None,
+             p_s: ca.SX | float | None = None) -> ControlAffine:
     """The actuator of eq. (1) with the fitted flow polynomials and seal friction, as CasADi SX.
 
-    The force balance is :math:`M \dot v = S (p_P - p_N) - F_f(v) - F_{ext}` with :func:`friction_force`;
+    The force balance is :math:`M \\dot v = S (p_P - p_N) - F_f(v) - F_{ext}` with :func:`friction_force`;
     with F_c = F_s = 0 it is the paper's eq. (1).
 
     Parameters
@@ -181,6 +225,9 @@ def actuator(params: Params, friction: dict[str, ca.SX] | None = None) -> Contro
     friction : dict of str to casadi.SX, optional
         Symbols (or expressions) for the friction parameters :data:`FRICTION_NAMES`, in their units, in
         place of the file's numbers: the step takes them from its run-time parameters.
+    p_s : casadi.SX or float, optional
+        Supply pressure [Pa] (a symbol: the step's run-time parameter); default the fit's
+        (:func:`supply_flows`).
 
     Returns
     -------
@@ -194,20 +241,20 @@ def actuator(params: Params, friction: dict[str, ca.SX] | None = None) -> Contro
     .. [2] The paper, eq. (1) and Table I.
     """
     pl = params.plant
-    fit = fit_of(params)
     x = ca.SX.sym("x", 4)
     su = ca.SX.sym("su")
     p_N, p_P, v, y = x[0], x[1], x[2], x[3]
     V_P, V_N = volumes(params, y)
     krT = pl.k * pl.r * pl.T
     f = ca.vertcat(
-        krT / V_N * (polyval(fit.phi, p_N) + pl.S / (pl.r * pl.T) * p_N * v),
-        krT / V_P * (polyval(fit.phi, p_P) - pl.S / (pl.r * pl.T) * p_P * v),
+        krT / V_N * (supply_flows(params, p_N, p_s)[0] + pl.S / (pl.r * pl.T) * p_N * v),
+        krT / V_P * (supply_flows(params, p_P, p_s)[0] - pl.S / (pl.r * pl.T) * p_P * v),
         (pl.S * (p_P - p_N) - friction_force(v, **(friction or friction_values(params)))) / pl.M,
         v,
     )
     # u_P = u, u_N = -u: chamber N sees the opposite sign.
-    g = ca.vertcat(-krT / V_N * psi_of_sign(params, p_N, -su), krT / V_P * psi_of_sign(params, p_P, su), 0, 0)
+    g = ca.vertcat(-krT / V_N * psi_of_sign(params, p_N, -su, p_s), krT / V_P * psi_of_sign(params, p_P, su, p_s),
+                   0, 0)
     d = ca.vertcat(0, 0, -1.0 / pl.M, 0)
     return ControlAffine(x=x, su=su, f=f, g=g, d=d, h=y)
 
@@ -223,8 +270,9 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
 
     ``spread`` overrides truth parameters for robustness studies (numbers or
     symbols): any of ``M, V0, S, T`` in Table I units, the friction ``b_v, F_c, F_s, v_s, v_w``
-    (:func:`friction_force`), and the factors ``phi_scale``, ``psi_scale`` [1] on the leakage and
-    on the opening flow.
+    (:func:`friction_force`), the factors ``phi_scale``, ``psi_scale`` [1] on the leakage and
+    on the opening flow, and the supply ``p_s`` [Pa] (the matched valve scales its polynomials as
+    :func:`supply_flows` does).
 
     Parameters
     ----------
@@ -240,7 +288,7 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
         ``"poly"`` or ``"iso"``.
     spread : dict of str to casadi.SX or float, optional
         Truth parameter overrides: M [kg], V0 [m^3], S [m^2], T [K], b_v [N/(m/s)], F_c, F_s [N],
-        v_s, v_w [m/s], phi_scale and psi_scale [1].
+        v_s, v_w [m/s], phi_scale and psi_scale [1], p_s [Pa].
 
     Returns
     -------
@@ -271,24 +319,27 @@ def truth_rhs(params: Params, x: ca.SX, u: ca.SX, F_ext: ca.SX, valve: str,
     fit = fit_of(params)
     p_N, p_P, v, y = x[0], x[1], x[2], x[3]
     u = ca.fmin(ca.fmax(u, -dom.u_max), dom.u_max)
+    p_s = sp.get("p_s", vp.p_s)
+    vt = replace(vp, p_s=p_s)  # the bench's supply (a shop's varies between about 5 and 7 bar)
 
     def flow(p: ca.SX, w: ca.SX) -> ca.SX:
         if valve == "iso":
-            leak = bench_flow(vp, pl.T, dom.u_max, p, 0 * w)
-            return phi_scale * leak + psi_scale * (bench_flow(vp, pl.T, dom.u_max, p, w) - leak)
+            leak = bench_flow(vt, pl.T, dom.u_max, p, 0 * w)
+            return phi_scale * leak + psi_scale * (bench_flow(vt, pl.T, dom.u_max, p, w) - leak)
         # Polynomials are valid on [p_min, p_max] only; hold them outside. Gas flows
         # from high to low pressure, as through the ISO valve's orifices: the open
         # exhaust port lets gas out only above p_a (and in below it), the supply port
         # lets gas in only below p_s (and out above it). The fitted psi does not reach 0
         # at the ends (valve-model.md), so each port's flow changes sign linearly over
         # the last FADE of the pressure span around its own pressure.
-        pc = ca.fmin(ca.fmax(p, dom.p_min), dom.p_max)
-        band = FADE * (vp.p_s - vp.p_a)
+        sup = "p_s" in sp
+        pc = ca.fmin(ca.fmax(p, dom.p_min), ca.fmin(dom.p_max, p_s) if sup else dom.p_max)
+        band = FADE * (p_s - vp.p_a)
         to_exhaust = ca.fmin(1.0, ca.fmax(-1.0, (p - vp.p_a) / band))
-        from_supply = ca.fmin(1.0, ca.fmax(-1.0, (vp.p_s - p) / band))
-        port = ca.if_else(w >= 0, polyval(fit.psi_pos, pc) * w * from_supply,
-                          polyval(fit.psi_neg, pc) * w * to_exhaust)
-        return phi_scale * polyval(fit.phi, pc) + psi_scale * port
+        from_supply = ca.fmin(1.0, ca.fmax(-1.0, (p_s - p) / band))
+        phi_p, psi_p = supply_flows(params, pc, p_s if sup else None)
+        port = ca.if_else(w >= 0, psi_p * w * from_supply, polyval(fit.psi_neg, pc) * w * to_exhaust)
+        return phi_scale * phi_p + psi_scale * port
 
     V_P, V_N = V0 + S * y, V0 - S * y
     krT = pl.k * pl.r * T

@@ -15,9 +15,9 @@ Four groups:
   (``design.nominal``): feedback gain, delta transition, the sampled loop's (A_cl, G S, S)
   for the init's plan, and the recovery re-plan gain and horizon;
 - the ESO's steady-state Kalman gain (``design.estimator.eso_gain``) or Levant's L;
-- the seal friction of the model (``design.plant.FRICTION_NAMES``: b_v, F_c, F_s, v_s, v_w) and the
-  pressure sensors' calibration offsets, last, so identifying them on a bench
-  (``python -m harness.identify``) retunes the library without regenerating.
+- the seal friction of the model (``design.plant.FRICTION_NAMES``: b_v, F_c, F_s, v_s, v_w), the
+  pressure sensors' calibration offsets and the supply pressure, last, so identifying them on a bench
+  (``python -m harness.identify``) or a shop's supply retunes the library without regenerating.
 
 Matrices are stored column-major (CasADi's order), as ``values`` returns them.
 """
@@ -133,7 +133,10 @@ def table(params: Params, kind: str) -> tuple[Tunable, ...]:
     out += _GUARD
     if kind == "proposed":
         out += _RECOVERY
-    return out + _FRICTION + _OFFSETS
+    vp = params.valve
+    supply = Tunable("p_s", 1, "Pa", vp.p_s_min, vp.p_s, False,
+                     "supply pressure of the flow model, in the certified [valve.p_s_min, valve.p_s]")
+    return out + _FRICTION + _OFFSETS + (supply,)
 
 
 def values(params: Params, kind: str) -> dict[str, np.ndarray]:
@@ -177,6 +180,8 @@ def values(params: Params, kind: str) -> dict[str, np.ndarray]:
             v = np.array([getattr(rp, t.name[4:])])
         elif t.name == "L":
             v = np.array([ep.L])
+        elif t.name == "p_s":
+            v = np.array([params.valve.p_s])
         elif t.name in FRICTION_NAMES:
             v = np.array([getattr(params.plant, t.name)])
         else:

@@ -52,15 +52,26 @@ class SymbolicController:
         ``"proposed"`` or ``"ism"`` (the reference [18]), as ``control_law.build``.
     params : Params, optional
         Design parameters; default: the parameter file (``design.params.load()``).
+    tunables : dict of str to float, optional
+        Run-time parameters to retune (scalar entries of ``design.tunable``, e.g. ``F_c`` [N], ``p_s`` [Pa]),
+        in their units; the rest keep the file's values.
     """
 
-    def __init__(self, kind: str = "proposed", *, params: Params | None = None) -> None:
+    def __init__(self, kind: str = "proposed", *, params: Params | None = None,
+                 tunables: dict[str, float] | None = None) -> None:
         if not isinstance(kind, str):  # why: the old (params, kind) order must fail loudly, not build a default
             raise TypeError(f"kind = {type(kind).__name__}: SymbolicController(kind, *, params=...) takes the "
                             "kind first and the parameters by keyword")
         self.kind = kind
         self.ctrl = control_law.build(params if params is not None else params_mod.load(), kind)
-        self._init, self._step = Evaluator(self.ctrl.init), Evaluator(self.ctrl.step)
+        if tunables:
+            # A retuned controller, as set_params retunes the C library: the same kernels, other par values.
+            par = retuned(self.ctrl, tunables)
+            init_p, step_p = Evaluator(self.ctrl.init_p), Evaluator(self.ctrl.step_p)
+            self._init = lambda *a: init_p(*a, par)  # type: ignore[assignment]
+            self._step = lambda *a: step_p(*a, par)  # type: ignore[assignment]
+        else:
+            self._init, self._step = Evaluator(self.ctrl.init), Evaluator(self.ctrl.step)
         self._x = np.zeros(len(control_law.STATE_NAMES))
 
     def init(self, t_F: float, meas: np.ndarray, ref: np.ndarray) -> int:
@@ -113,3 +124,41 @@ class SymbolicController:
     @x.setter
     def x(self, value: np.ndarray) -> None:
         self._x = as_vector("x", value, len(control_law.STATE_NAMES)).copy()
+
+
+def retuned(ctrl: control_law.Controller, tunables: dict[str, float]) -> np.ndarray:
+    """The controller's ``par`` vector with scalar tunables replaced, each checked against its range.
+
+    Parameters
+    ----------
+    ctrl : design.control_law.Controller
+        The built controller (its ``tunables`` table and default ``par``).
+    tunables : dict of str to float
+        Name -> value, in the entry's unit (``design.tunable.Tunable.unit``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The new ``par``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown or non-scalar name, or a value outside the entry's range.
+    """
+    par = np.array(ctrl.par, dtype=float)
+    offset = {}
+    i = 0
+    for t in ctrl.tunables:
+        offset[t.name] = (i, t)
+        i += t.size
+    for name, value in tunables.items():
+        if name not in offset or offset[name][1].size != 1:
+            scalars = [t.name for t in ctrl.tunables if t.size == 1]
+            raise ValueError(f"tunables[{name!r}]: not a scalar run-time parameter; allowed are {scalars}")
+        j, t = offset[name]
+        if not t.admits(float(value)):
+            raise ValueError(f"tunables[{name!r}] = {value!r} {t.unit}: allowed range is "
+                             f"{'(' if t.lo_open else '['}{t.lo:g}, {t.hi:g}]")
+        par[j] = float(value)
+    return par
