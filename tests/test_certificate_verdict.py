@@ -31,8 +31,10 @@ PHI_TOL = 1e-9  # relative: closed form against the certificate's point value (b
 
 def _bigger_cylinder_text(model_band: str) -> str:
     text = params_mod.DEFAULT_PATH.read_text()
+    # A certified sub-band is for a fixed supply (the loader refuses it with a supply range).
+    fixed = ("p_s_min = 5.0e5", "p_s_min = 7.0e5") if model_band == "certified" else ("", "")
     for old, new in (("M = 3.4 ", "M = 10.0"), ("S = 0.0045", "S = 0.008 "), ("V0 = 340e-6", "V0 = 700e-6"),
-                     ('model_band = "domain"', f'model_band = "{model_band}"')):
+                     ('model_band = "domain"', f'model_band = "{model_band}"'), fixed):
         assert old in text, old
         text = text.replace(old, new, 1)
     return text
