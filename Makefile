@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit tune report report-c bench campaign fuzz fmu float target pil misra publish \
+.PHONY: venv codegen test lint verify fit identify tune report report-c bench campaign fuzz fmu float target pil misra publish \
 	clean
 
 venv: $(STAMP)
@@ -38,6 +38,13 @@ verify: venv
 ## fit: the valve's polynomial fit into design/actuator.toml's FIT block; its plot into report/fit/
 fit: venv
 	$(PYTHON) -m harness.design_cli fit --plot report/fit/valve_fit.png
+
+## identify: the friction identification on the simulated bench (the excitation, its log with a known truth friction,
+## the fit and its friction-velocity map) into report/identify/; on a bench: `python -m harness.identify friction LOG.csv`
+identify: venv
+	$(PYTHON) -m harness.identify reference --out report/identify/reference.csv
+	$(PYTHON) -m harness.identify simulate-log --reference report/identify/reference.csv --out report/identify/log.csv
+	$(PYTHON) -m harness.identify friction report/identify/log.csv --plot report/identify/friction.png
 
 ## tune: choose Q (w), k1, k2, rho and the ESO's q_w by closed-loop runs; writes report/tune/ (add --write by hand)
 tune: venv
