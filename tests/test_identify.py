@@ -144,6 +144,9 @@ def test_pressure_offset_bias(offset_fit: fit.FrictionFit, params: params_mod.Pa
     bias = params.plant.S * 2.0 * P_OFFSET  # S (o_P - o_N) = 0.0045 m^2 x 2e4 Pa = 90 N
     assert offset_fit.bias == pytest.approx(bias, rel=0.05)
     assert offset_fit.dp_offset == pytest.approx(2.0 * P_OFFSET, rel=0.05)
+    # The step's calibration: p_P reads +P_OFFSET and p_N -P_OFFSET ([sensors] convention), which it subtracts.
+    off = paramfile.offsets(offset_fit)
+    assert off["p_P_offset"] == pytest.approx(P_OFFSET, rel=0.05) and off["p_N_offset"] == -off["p_P_offset"]
     assert_within(offset_fit, STRIBECK)
 
 
@@ -166,10 +169,16 @@ def test_cli_round_trip_writes_the_parameter_file(cli_files: dict[str, Path], ca
         assert abs(printed[k] / STRIBECK[k] - 1) <= TOL[k], (k, printed[k])
     assert re.search(r"fit residual: rms [0-9.]+ N, max [0-9.]+ N", out)
     assert png.stat().st_size > 10_000
-    # only friction lines of [plant] changed (edited in place when present, inserted after b_v when absent)
+    # only friction lines of [plant] and the offsets of [controller] changed (edited in place when present,
+    # inserted after b_v when absent)
     diff = [ln for ln in difflib.unified_diff(before.splitlines(), target.read_text().splitlines(), lineterm="", n=0)
             if ln[:1] in "+-" and not ln.startswith(("+++", "---"))]
-    assert diff and all(re.match(r"[+-](b_v|F_c|F_s|v_s|v_w) = ", ln) for ln in diff), diff
+    assert diff and all(re.match(r"[+-](b_v|F_c|F_s|v_s|v_w|p_N_offset|p_P_offset) = ", ln) for ln in diff), diff
+    # The truth has no pressure offset: the calibration written is within 1 % of the 0.1 bar offsets of the
+    # acceptance case, and antisymmetric.
+    off = tomllib.loads(out)["controller"]
+    assert abs(off["p_P_offset"]) < 1e3 and off["p_N_offset"] == -off["p_P_offset"]
+    assert (loaded.controller.p_N_offset, loaded.controller.p_P_offset) == (off["p_N_offset"], off["p_P_offset"])
     removed = {ln[1:].split("=")[0].strip(): ln.split("#", 1)[-1] for ln in diff if ln[0] == "-"}
     added = {ln[1:].split("=")[0].strip(): ln.split("#", 1)[-1] for ln in diff if ln[0] == "+"}
     assert all(added[k] == c for k, c in removed.items())  # the comments kept
