@@ -99,7 +99,8 @@ def test_profile_option() -> None:
 
 MAINS = {"codegen": "codegen.__main__", "codegen.target": "codegen.target.cli", "codegen.misra": "codegen.misra.cli",
          "codegen.fmu": "codegen.fmu.cli", "harness.tune": "harness.tune.cli", "harness.pil": "harness.pil.cli",
-         "harness.campaign": "harness.campaign.cli"}  # `python -m X` runs MAINS.get(X, X).main
+         "harness.campaign": "harness.campaign.cli",
+         "harness.identify": "harness.identify.cli"}  # `python -m X` runs MAINS.get(X, X).main
 FILE, DIR, MISSING = str(ROOT / "Makefile"), str(ROOT / "docs"), "/nonexistent/actuator.toml"
 OUT_OF_RANGE = [  # (module, option, value, extra arguments)
     ("harness.campaign", "--workers", "-1", []), ("harness.campaign", "--n", "0", []),
@@ -126,6 +127,13 @@ OUT_OF_RANGE = [  # (module, option, value, extra arguments)
     ("codegen.target", "--precision", "quad", []), ("codegen.target", "--out", DIR, []),
     ("codegen.misra", "--src", "/nonexistent", []), ("codegen.misra", "--out", DIR, []),
     ("codegen.fmu", "--out", DIR, []), ("codegen.single", "--out", FILE, []),
+    ("harness.design_cli", "--tf", "-1", ["delta0", "--x0", "0", "-0.04", "0"]),
+    ("harness.design_cli", "--tf", "1e9", ["delta0", "--x0", "0", "-0.04", "0"]),
+    ("harness.design_cli", "--params", MISSING, []),
+    ("harness.identify", "--duration", "-1", ["reference", "--out", "x.csv"]),
+    ("harness.identify", "--out", DIR, ["reference"]),
+    ("harness.identify", "--plot", DIR, ["friction", FILE]),
+    ("harness.identify", "--noise-scale", "-1", ["simulate-log", "--out", "x.csv"]),
 ]
 SECONDS = 10  # an out-of-range option is refused before any work
 
