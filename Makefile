@@ -112,7 +112,7 @@ publish: codegen
 	$(PYTHON) -m harness.experiments --out docs --sensors ideal
 	$(PYTHON) -m harness.experiments --out docs --acceptance --duration 10
 	rm -rf build/publish/campaign
-	$(PYTHON) -m harness.campaign --n 1000 --seed 0 --out build/publish/campaign --publish docs
+	$(PYTHON) -m harness.campaign --n 1000 --seed 0 --friction none --out build/publish/campaign --publish docs
 	$(PYTHON) -m codegen.misra --out docs/misra_report.md
 	$(PYTHON) -m harness.pil --out docs/pil_report.md
 	$(PYTHON) -m codegen.target --out docs/target_report.md

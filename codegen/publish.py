@@ -49,7 +49,7 @@ PUBLISHED: dict[str, str] = {
     "metrics_ideal.csv": "python -m harness.experiments --out docs --sensors ideal",
     "gains.md": "python -m harness.experiments --out docs --sensors ideal",
     "acceptance.md": "python -m harness.experiments --out docs --acceptance --duration 10",
-    "campaign_summary.md": "python -m harness.campaign --n 1000 --seed 0 --publish docs",
+    "campaign_summary.md": "python -m harness.campaign --n 1000 --seed 0 --friction none --publish docs",
     "misra_report.md": "python -m codegen.misra --out docs/misra_report.md",
     "pil_report.md": "python -m harness.pil --out docs/pil_report.md",
     "target_report.md": "python -m codegen.target --out docs/target_report.md",

@@ -22,7 +22,7 @@ from scipy.optimize import brentq
 
 from design import control_law
 from design.params import Params
-from design.plant import truth_rhs
+from design.plant import lugre_truth_rhs, truth_rhs
 from harness import metrics as _metrics
 from harness.symbolic import SymbolicController  # noqa: F401  (re-exported: the default controller)
 
@@ -167,18 +167,53 @@ class Sensors:
         return self._past[0].copy()  # the sample from `delay` samples ago (the first one until then)
 
 
+@dataclass(frozen=True)
+class LuGre:
+    """Dynamic LuGre seal friction for the truth plant (``simulate(..., friction=LuGre(...))``).
+
+    The bristle deflection z [m] becomes a fifth plant state (initial 0); the friction is
+    sigma0 z + sigma1 dz/dt + b_v v with dz/dt = v - sigma0 |v| z / g(v), g(v) = F_c + (F_s - F_c)
+    exp(-(v / v_s)^2) (``design.plant.lugre_friction``), with b_v, F_c, F_s, v_s from the spread (or
+    ``[plant]``); F_c and F_s must be > 0. Stiff: sigma0 / M = 2.9e4 1/s^2 at the defaults (3e5 at
+    sigma0 = 1e6), which CVODES's BDF handles. The fast simulator runs the same truth with the spread keys
+    sigma0, sigma1 (``harness.fastsim``).
+
+    References
+    ----------
+    .. [1] C. Canudas de Wit, H. Olsson, K. J. Astrom, P. Lischinsky, "A new model for control of
+       systems with friction", IEEE Transactions on Automatic Control 40(3), 419-425, 1995.
+    """
+
+    sigma0: float = 1.0e5  # N/m     bristle stiffness (the paper's example: 1e5)
+    sigma1: float = 300.0  # N s/m   bristle damping: ratio 300 / (2 sqrt(sigma0 M)) = 0.26 at 3.4 kg
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.sigma0) and self.sigma0 > 0):
+            raise ValueError(f"LuGre.sigma0 = {self.sigma0!r} N/m: allowed range is (0, inf)")
+        if not (np.isfinite(self.sigma1) and self.sigma1 >= 0):
+            raise ValueError(f"LuGre.sigma1 = {self.sigma1!r} N s/m: allowed range is [0, inf)")
+
+
+def _rhs(params: Params, x: ca.SX, u: ca.SX, F: ca.SX, valve: str, spread: dict[str, float],
+         friction: LuGre | None) -> ca.SX:
+    """The truth's dx/dt: design.plant.truth_rhs (4 states), or its LuGre form (5 states, z last)."""
+    if friction is None:
+        return truth_rhs(params, x, u, F, valve, spread=spread)
+    return lugre_truth_rhs(params, x, u, F, valve, spread=spread, sigma0=friction.sigma0, sigma1=friction.sigma1)
+
+
 @lru_cache(maxsize=16)
-def _plant(params: Params, valve: str, force: Force,
-           spread: tuple[tuple[str, float], ...] = ()) -> tuple[ca.Function, ca.Function]:
-    x = ca.SX.sym("x", 4)
+def _plant(params: Params, valve: str, force: Force, spread: tuple[tuple[str, float], ...] = (),
+           friction: LuGre | None = None) -> tuple[ca.Function, ca.Function]:
+    x = ca.SX.sym("x", 4 if friction is None else 5)
     p = ca.SX.sym("p", 2)  # [u, t_k]
     tau = ca.SX.sym("tau")
-    rhs = truth_rhs(params, x, p[0], force.sx(p[1] + tau), valve, spread=dict(spread))
+    rhs = _rhs(params, x, p[0], force.sx(p[1] + tau), valve, dict(spread), friction)
     opts = {"reltol": RTOL, "abstol": ATOL, "max_num_steps": 100000}
     integ = ca.integrator("plant", "cvodes", {"x": x, "p": p, "t": tau, "ode": rhs}, 0.0, params.controller.Ts, opts)
     F = ca.SX.sym("F")
     u = ca.SX.sym("u")
-    accel = ca.Function("accel", [x, u, F], [truth_rhs(params, x, u, F, valve, spread=dict(spread))[2]])
+    accel = ca.Function("accel", [x, u, F], [_rhs(params, x, u, F, valve, dict(spread), friction)[2]])
     return integ, accel
 
 
@@ -186,7 +221,8 @@ def leak_equilibrium(params: Params, valve: str, spread: dict[str, float] | None
     """Chamber pressure [Pa] at which the truth valve's flow at u = 0 vanishes."""
     x = ca.SX.sym("x", 4)
     f = ca.Function("dp", [x], [truth_rhs(params, x, 0.0, 0.0, valve, spread=spread)[1]])
-    return float(brentq(lambda p: float(f([p, p, 0.0, 0.0])), 2e5, 6.99e5, xtol=1e-9))
+    p_s = float((spread or {}).get("p_s", params.valve.p_s))
+    return float(brentq(lambda p: float(f([p, p, 0.0, 0.0])), 2e5, p_s - 1e3, xtol=1e-9))
 
 
 @dataclass(frozen=True)
@@ -203,6 +239,7 @@ class Run:
     Lambda: np.ndarray  # m/s^3, b_v F / M^2 - F' / M at the samples
     t_F: float
     label: str
+    z: np.ndarray | None = None  # (N,) LuGre bristle deflection at the samples [m]; None for the static friction
 
     def d(self, name: str) -> np.ndarray:
         return self.diag[:, control_law.DIAG_NAMES.index(name)]
@@ -212,13 +249,47 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
              reference: Callable[[float], np.ndarray] = SINE, force: Force = PAPER_FORCE,
              valve: str = "poly", sensors: Sensors | None = None, label: str = "",
              progress: bool = False, fault: Callable[[int, np.ndarray], np.ndarray] | None = None,
-             spread: dict[str, float] | None = None) -> Run:
+             spread: dict[str, float] | None = None, friction: LuGre | None = None) -> Run:
     """Run the closed loop from rest at the leak equilibrium for ``duration`` seconds.
 
-    ``fault(k, meas)`` (optional) returns the measurement the controller sees at
-    sample k: stuck or dropped sensors, noise bursts, stale samples. ``spread``
-    (optional) changes the truth plant only (design.plant.truth_rhs: M, b_v, V0, S, T,
-    phi_scale, psi_scale), for robustness studies.
+    Parameters
+    ----------
+    params : Params
+        Design and truth-plant parameters.
+    controller : ControllerLike
+        ``init(t_F, meas, ref)`` and ``step(meas, ref) -> (u, diag)``.
+    t_F : float
+        Predefined convergence time passed to ``init`` [s].
+    duration : float
+        Simulated time [s].
+    reference : callable
+        t [s] -> [y_ref, dy_ref, ddy_ref, dddy_ref] [m, m/s, m/s^2, m/s^3].
+    force : Force
+        External force F_ext(t) [N].
+    valve : str
+        Truth valve, ``"poly"`` or ``"iso"``.
+    sensors : Sensors, optional
+        What the controller reads (default: ideal).
+    label : str
+        Name of the run (progress bar, errors).
+    progress : bool
+        Show a progress bar.
+    fault : callable, optional
+        ``fault(k, meas)`` returns the measurement the controller sees at sample k: stuck or dropped
+        sensors, noise bursts, stale samples.
+    spread : dict of str to float, optional
+        Changes the truth plant only (design.plant.truth_rhs: M [kg], V0 [m^3], S [m^2], T [K], the
+        seal friction b_v [N/(m/s)], F_c, F_s [N], v_s, v_w [m/s], phi_scale, psi_scale [1]), for
+        robustness studies.
+    friction : LuGre, optional
+        Replaces the truth's static friction map by the dynamic LuGre model with bristle state z
+        (initial 0); its F_c, F_s, v_s and b_v are the spread's (or ``[plant]``'s), v_w is unused.
+
+    Returns
+    -------
+    Run
+        Every sample; ``Run.x`` holds the 4 physical states, ``Run.z`` the LuGre bristle deflection [m]
+        (None for the static friction).
     """
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration = {duration!r} s: allowed range is (0, inf)")
@@ -227,15 +298,16 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
     Ts = params.controller.Ts
     n = int(round(duration / Ts))
     spread_key = tuple(sorted((spread or {}).items()))
-    integ, accel = _plant(params, valve, force, spread_key)
+    integ, accel = _plant(params, valve, force, spread_key, friction)
     sensors = sensors or Sensors()
     if sensors.kind == "bench" and params.estimator.kind == "measured":
         raise ValueError("sensors.kind = 'bench' has no velocity or acceleration sensor: estimator.kind = 'measured' "
                          "needs sensors 'ideal' (an accelerometer); choose estimator 'levant' or 'eso'")
     p0 = leak_equilibrium(params, valve, spread)
-    x = np.array([p0, p0, 0.0, 0.0])
+    x = np.array([p0, p0, 0.0, 0.0] + ([] if friction is None else [0.0]))  # LuGre: bristles at rest
     sensors.reset()
     rec_x, rec_m, rec_r, rec_u, rec_d = (np.zeros((n, k)) for k in (4, 5, 4, 1, len(control_law.DIAG_NAMES)))
+    rec_z = np.zeros(n)
     it = range(n)
     if progress:
         from tqdm import tqdm
@@ -251,7 +323,8 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
         if k == 0:
             controller.init(t_F, meas, ref)
         u, diag = controller.step(meas, ref)
-        rec_x[k], rec_m[k], rec_r[k], rec_u[k], rec_d[k] = x, meas, ref, u, diag
+        rec_x[k], rec_m[k], rec_r[k], rec_u[k], rec_d[k] = x[:4], meas, ref, u, diag
+        rec_z[k] = x[4] if friction is not None else 0.0
         x = np.asarray(integ(x0=x, p=[u, t])["xf"]).ravel()
         # The true flows vanish as a chamber empties; CVODES can still overshoot 0 by
         # rounding (~1e-25 Pa), which is projected away rather than fed back.
@@ -263,7 +336,7 @@ def simulate(params: Params, controller: ControllerLike, *, t_F: float, duration
     Fv = force.value(tt)
     Lam = pl.b_v * Fv / pl.M**2 - force.rate(tt) / pl.M
     return Run(t=tt, x=rec_x, meas=rec_m, ref=rec_r, u=rec_u[:, 0], diag=rec_d, F=Fv, Lambda=Lam, t_F=t_F,
-               label=label)
+               label=label, z=None if friction is None else rec_z)
 
 
 def metrics(run: Run, Ts: float) -> dict[str, float]:

@@ -245,3 +245,98 @@ def test_summary_lists_every_failure_category(serial) -> None:
     for k in campaign.FAILURES:
         assert f"| {k} | {counts[k]} |" in text  # listed even when 0
     assert all(r["n_sim_fail"] == 0 for r in rows)
+
+
+# --- Seal friction draws ------------------------------------------------------------------------------
+
+def test_friction_draws_leave_the_earlier_draws_unchanged() -> None:
+    """The friction is drawn after noise_seed: run 3 of seed 2024 has the draws it had before the friction
+    existed (values recorded from that code), with or without the friction applied."""
+    params = campaign.load_params()
+    for friction in campaign.FRICTION_KINDS:
+        s = campaign.draw(dataclasses.replace(CFG, friction=friction), 3, params)
+        assert s.spread["M"] == 3.8515847928102276 and s.spread["V0"] == 0.00037118772323697794
+        assert (s.t_F, s.reference, s.delay, s.noise_seed) == (1.0, "constant", 0, 2940010558420319258)
+        assert s.p_offset == 1233.5487170571173
+    none = campaign.draw(dataclasses.replace(CFG, friction="none"), 3, params)
+    assert {k: none.spread[k] for k in campaign.fs.FRICTION_SPREAD_NAMES} == {
+        k: getattr(params.plant, k) for k in campaign.fs.FRICTION_SPREAD_NAMES}
+    assert none.spread["sigma0"] == none.spread["sigma1"] == 0.0
+    with pytest.raises(ValueError, match="friction"):
+        campaign.CampaignConfig(friction="lugre")
+
+
+def test_friction_draw_ranges() -> None:
+    """F_c uniform in [0, 80] N; half the runs Coulomb only (F_s = F_c), half with F_s in [F_c, 1.5 F_c + 10];
+    v_s, v_w over their ranges (v_w >= 1 mm/s); a quarter LuGre (mixed, the default) with F_c >= 5 N, sigma0
+    in [1e5, 1e6] N/m and sigma1 = 2 zeta sqrt(sigma0 M); "static" draws the same static map, no LuGre."""
+    params = campaign.load_params()
+    assert CFG.friction == "mixed"
+    specs = [campaign.draw(CFG, i, params) for i in range(2000)]
+    F_c, F_s, v_s, v_w, s0, s1, M = (np.array([s.spread[k] for s in specs])
+                                     for k in ("F_c", "F_s", "v_s", "v_w", "sigma0", "sigma1", "M"))
+    assert F_c.min() >= 0.0 and F_c.max() <= 80.0 and F_c.min() < 1.0 and F_c.max() > 79.0
+    stribeck = F_s > F_c
+    assert 0.45 < stribeck.mean() < 0.55 and np.all(F_s >= F_c) and np.all(F_s <= 1.5 * F_c + 10.0)
+    assert (F_s - F_c)[stribeck].max() > 45.0
+    assert v_w.min() >= 1e-3 and v_w.max() <= 5e-3 and v_s.min() >= 2e-3 and v_s.max() <= 2e-2
+    lugre = s0 > 0
+    assert 0.22 < lugre.mean() < 0.28 and np.all(s1[~lugre] == 0.0)
+    assert F_c[lugre].min() >= campaign.LUGRE_F_C_MIN and s0[lugre].min() >= 1e5 and s0[lugre].max() <= 1e6
+    zeta = s1[lugre] / (2.0 * np.sqrt(s0[lugre] * M[lugre]))
+    assert zeta.min() >= 0.2 - 1e-12 and zeta.max() <= 0.8 + 1e-12
+    static = [campaign.draw(dataclasses.replace(CFG, friction="static"), i, params) for i in range(200)]
+    for a, b in zip(static, specs[:200], strict=True):
+        assert a.spread["sigma0"] == 0.0
+        if b.spread["sigma0"] == 0.0:
+            assert a.spread == b.spread
+
+
+def test_campaign_with_friction_draws_runs_without_simulator_failures(tmp_path) -> None:
+    """20 runs of friction truths (the default mix: static map and LuGre): no simulator failure, finite
+    figures, the friction in every row and in the summary's failure listing and tables."""
+    n = 20
+    cfg = campaign.CampaignConfig(seed=11, duration=DURATION)
+    rows = campaign.execute(cfg, n, tmp_path, workers=0, progress=False, batch=10)
+    assert len(rows) == n
+    params = campaign.load_params()
+    for r in rows:
+        assert r["n_sim_fail"] == 0 and not r["reason"].startswith("simulator failure"), r["reason"]
+        for col in campaign.METRIC_COLUMNS:
+            assert np.isfinite(r[col]), (r["index"], col)
+        spread = campaign.draw(cfg, r["index"], params).spread
+        assert all(r[f"spread_{k}"] == spread[k]
+                   for k in campaign.fs.FRICTION_SPREAD_NAMES + campaign.fs.LUGRE_SPREAD_NAMES)
+    assert max(r["spread_F_c"] for r in rows) > 40.0
+    assert any(r["spread_sigma0"] > 0 for r in rows) and any(r["spread_sigma0"] == 0 for r in rows)
+    text = campaign.summary_markdown(rows, cfg)
+    assert "Truth seal friction (static map" in text and "Failure rate by the truth's Coulomb friction F_c" in text
+    assert "the dynamic LuGre model instead" in text and "| LuGre |" in text
+    assert "| [60, 80] |" in text
+    if any(r["failed"] for r in rows):
+        assert "| F_c [N] | F_s [N] | v_s [mm/s] | v_w [mm/s] |" in text
+
+
+def test_campaign_stored_before_friction_resumes_as_none(serial, tmp_path) -> None:
+    """A campaign.json without the friction key is a friction = "none" campaign: it resumes with
+    --friction none (its rows get the [plant] friction columns), and refuses the static draws."""
+    import json
+
+    out, rows = serial
+    old = tmp_path / "old"
+    old.mkdir()
+    cfg_none = dataclasses.replace(CFG, friction="none")
+    cfg_dict = dataclasses.asdict(cfg_none)
+    del cfg_dict["friction"]
+    (old / "campaign.json").write_text(json.dumps({"config": cfg_dict}))
+    new = {f"spread_{n}" for n in campaign.fs.FRICTION_SPREAD_NAMES + campaign.fs.LUGRE_SPREAD_NAMES}
+    legacy = [{k: v for k, v in r.items() if k not in new} for r in rows[:2]]
+    campaign.write_table(legacy, old / "runs.parquet")
+    with pytest.raises(ValueError, match="another --out"):
+        campaign.prepare(CFG, old)
+    table = campaign.execute(cfg_none, 2, old, workers=0, progress=False)
+    params = campaign.load_params()
+    assert [r["index"] for r in table] == [0, 1]
+    for r in table:
+        assert r["spread_F_c"] == params.plant.F_c and r["spread_v_w"] == params.plant.v_w
+        assert r["spread_sigma0"] == 0.0

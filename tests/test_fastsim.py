@@ -366,3 +366,75 @@ def test_decimated_records_are_every_kth_sample_bit_for_bit(params) -> None:
     assert dec.rec.shape[0] == 300
     assert np.array_equal(dec.rec.view(np.uint64), full.rec[::5].view(np.uint64))
     assert np.array_equal(dec.final.view(np.uint64), full.final.view(np.uint64))
+
+
+# --- Seal friction in the truth (tests/test_friction_truth.py compares the runs with CVODES) -----------
+
+FRICTION_CASES = [  # b_v [N/(m/s)], F_c, F_s [N], v_s, v_w [m/s]
+    (50.0, 0.0, 0.0, 0.01, 2e-3),
+    (50.0, 20.0, 20.0, 0.01, 2e-3),
+    (50.0, 50.0, 70.0, 0.01, 2e-3),
+    (65.0, 80.0, 130.0, 2e-3, 1e-3),
+    (40.0, 60.0, 30.0, 5e-3, 3e-3),  # F_s < F_c: the Stribeck term rises with |v|
+]
+
+
+@pytest.mark.parametrize(("b_v", "F_c", "F_s", "v_s", "v_w"), FRICTION_CASES)
+def test_friction_slope_bounds_the_static_map(b_v: float, F_c: float, F_s: float, v_s: float, v_w: float) -> None:
+    """simfail.friction_slope bounds |dF_f/dv| of design.plant.friction_force over every velocity; when
+    F_s >= F_c the steepest slope is b_v + F_s / v_w, at v = 0."""
+    from design.plant import friction_force
+
+    v = ca.SX.sym("v")
+    dF = ca.Function("dF", [v], [ca.jacobian(friction_force(v, b_v, F_c, F_s, v_s, v_w), v)])
+    grid = np.concatenate([-np.logspace(-7, 0, 3000)[::-1], [0.0], np.logspace(-7, 0, 3000)])
+    slope = np.abs(np.asarray(dF(grid.reshape(1, -1))).ravel())
+    P = {"b_v": b_v, "F_c": F_c, "F_s": F_s, "v_s": v_s, "v_w": v_w, "M": 3.4}
+    bound = float(ca.evalf(fs.friction_slope(P)))
+    assert slope.max() <= bound * (1 + 1e-12)
+    assert bound == pytest.approx(b_v + max(F_c, F_s) / v_w + fs.simfail.STRIBECK_SLOPE * abs(F_s - F_c) / v_s,
+                                  rel=1e-12)
+    if F_s >= F_c:
+        assert slope.max() == pytest.approx(b_v + F_s / v_w, rel=1e-9)
+        assert float(dF(0.0)) == pytest.approx(b_v + F_s / v_w, rel=1e-12)
+    assert float(ca.evalf(fs.friction_rate(P))) == pytest.approx((bound - b_v) / 3.4, rel=1e-12)
+
+
+def test_substep_level_follows_the_friction_slope(params) -> None:
+    """The sample's RK4 count: 1 off the stops and 16 near one without seal friction (the counts of
+    before), the smallest level with h x friction_rate <= FRICTION_H_RATE with it."""
+    from harness.fastsim.model import _substep_level
+
+    cfg = fs.Config()
+    assert fs.substep_levels(cfg) == (1, 2, 4, 8, 16, 32, 64)
+    Ts = params.controller.Ts
+    levels = fs.substep_levels(cfg)
+    base = {"M": params.plant.M, "b_v": params.plant.b_v, "v_s": 0.01, "v_w": 2e-3, "sigma0": 0.0, "sigma1": 0.0}
+    for (F_c, F_s), near, expect in [((0.0, 0.0), 0.0, 1), ((0.0, 0.0), 1.0, 16), ((20.0, 20.0), 0.0, 2),
+                                     ((50.0, 70.0), 0.0, 8), ((50.0, 70.0), 1.0, 16)]:
+        P = {**base, "F_c": F_c, "F_s": F_s}
+        index, h = (float(ca.evalf(e)) for e in _substep_level(params, cfg, P, ca.SX(near), 0.05))
+        assert levels[int(index)] == expect and h == Ts / expect, (F_c, F_s, near)
+        rate = float(ca.evalf(fs.friction_rate(P)))
+        assert h * rate <= fs.FRICTION_H_RATE
+    # A LuGre truth: the LuGre integrators (indices after the static ones), more sub-steps the faster it slides.
+    P = {**base, "F_c": 10.0, "F_s": 20.0, "sigma0": 1e6, "sigma1": 2000.0}
+    counts = []
+    for v in (0.0, 0.05, 0.2):
+        index, h = (float(ca.evalf(e)) for e in _substep_level(params, cfg, P, ca.SX(0.0), v))
+        assert index >= len(levels) and h == Ts / levels[int(index) - len(levels)]
+        assert h * float(ca.evalf(fs.lugre_rate(P, ca.SX(2 * v + fs.LUGRE_V_MARGIN)))) <= fs.FRICTION_H_RATE
+        counts.append(levels[int(index) - len(levels)])
+    assert counts == sorted(counts) and counts[-1] > counts[0], counts
+
+
+def test_friction_beyond_max_substeps_is_a_simulator_failure(params) -> None:
+    """A friction slope no level resolves (130 N over v_w = 0.1 mm/s: 192 sub-steps) fails at t = 0 with
+    its own reason, not as a blown-up or silently inaccurate run; the campaign's steepest corner runs."""
+    sim_ = fs.FastSim.load(params, fs.Config(n_samples=2000, decimation=10))  # max_substeps 64
+    m = sim_.run(fs.default_inputs(params, F_c=80.0, F_s=130.0, v_w=1e-4)).metrics()
+    assert m["sim_failure"] == 1.0 and _bits(m) & fs.SIM_FAIL_FRICTION and m["t_sim_fail"] == 0.0
+    assert "friction too steep for max_substeps" in fs.describe_sim_fail(m["sim_fail_bits"])
+    assert np.isnan(m["max_sigma_after_tF"])
+    ok = sim_.run(fs.default_inputs(params, t_F=1.0, F_c=80.0, F_s=130.0, v_s=2e-3, v_w=1e-3)).metrics()
+    assert ok["sim_failure"] == 0.0 and np.isfinite(ok["max_sigma_after_tF"])

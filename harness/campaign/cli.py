@@ -8,7 +8,7 @@ import sys
 from codegen.cli import Parser, int_at_least, output_dir, positive_float
 from codegen.publish import report_dir, write_stamped
 from harness.campaign.bench import bench
-from harness.campaign.draws import SENSOR_KINDS, CampaignConfig, load_params
+from harness.campaign.draws import FRICTION_KINDS, SENSOR_KINDS, CampaignConfig, load_params
 from harness.campaign.run import execute
 from harness.campaign.summary import report, summary_markdown
 
@@ -42,6 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sensors", choices=SENSOR_KINDS, default="bench",
                     help="bench: y and pressures with drawn noise, offset and delay (default); ideal: exact state")
     ap.add_argument("--heavy", action="store_true", help="moving mass 17-47 kg (the group's other bench)")
+    ap.add_argument("--friction", choices=FRICTION_KINDS, default="mixed",
+                    help="truth seal friction: mixed (drawn Coulomb F_c 0-80 N, half with a Stribeck peak, a quarter "
+                         "of the runs LuGre; default), static (the static map only) or none (the [plant] values: "
+                         "campaigns stored before the friction draws)")
     ap.add_argument("--publish", type=output_dir, default=None,
                     help="also write campaign_summary.md and figures/ here (`make publish`: docs)")
     ap.add_argument("--no-plots", action="store_true")
@@ -63,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
               "load avg = 1-min load average before the row (other processes share the CPUs)")
         return 0
     cfg = CampaignConfig(seed=args.seed, duration=args.duration, kind=args.kind, valve=args.valve,
-                         sensors=args.sensors, heavy=args.heavy)
+                         sensors=args.sensors, heavy=args.heavy, friction=args.friction)
     params = load_params()  # why once: the draws, the library and the report must see the same parameter set
     table = execute(cfg, args.n, args.out, workers=args.workers, scheduler=args.scheduler, params=params)
     sub = [r for r in table if r["index"] < args.n]

@@ -1,7 +1,9 @@
 """The campaign's configuration and the random draws of its spread: a function of (seed, index) only.
 
 See :mod:`harness.campaign` for what is drawn and why; :func:`draw` is the one place the random
-numbers come from, in a fixed order, so a campaign can be resumed or extended bit for bit.
+numbers come from, in a fixed order, so a campaign can be resumed or extended bit for bit. Draws added
+later come after the earlier ones (the seal friction after ``noise_seed``), so a seed's earlier draws
+stay what they were.
 """
 
 from __future__ import annotations
@@ -35,6 +37,26 @@ P_OFFSET_RANGE = (-2e3, 2e3)  # Pa: pressure calibration offset (p_N reads -offs
 DELAY_CHOICES = (0, 1)  # samples, equally likely
 T_F_CHOICES = (1.0, 2.0, 3.0)  # s
 REFERENCES = ("sine", "constant")  # 0.04 sin t, or 0.04 m
+# The spread drawn first, in this order (the draws before the friction ones; fs.SPREAD_NAMES appends the friction).
+BASE_SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale")
+# Seal friction of the truth plant (design.plant.friction_force), drawn after noise_seed so that every earlier
+# draw of a seed is what it was before friction existed. "none": the [plant] friction (F_c = F_s = 0 by
+# default: a campaign as before); "static": Coulomb F_c uniform in F_C_RANGE, with probability
+# STRIBECK_PROBABILITY a Stribeck peak F_s uniform in [F_c, 1.5 F_c + 10 N] (else F_s = F_c), v_s and v_w
+# uniform in their ranges; "mixed" (the default): as "static", and with probability LUGRE_FRACTION the
+# dynamic LuGre truth instead (design.plant.lugre_friction, the same F_c >= LUGRE_F_C_MIN, F_s, v_s;
+# sigma0 log-uniform in SIGMA0_RANGE, sigma1 = 2 zeta sqrt(sigma0 M) with zeta uniform in LUGRE_ZETA).
+# The controller's model keeps its own friction ([plant], none by default).
+FRICTION_KINDS = ("none", "static", "mixed")
+F_C_RANGE = (0.0, 80.0)  # N: Coulomb force of the cylinder's seals (a few % of S p_s = 3.2 kN)
+STRIBECK_PROBABILITY = 0.5
+F_S_EXCESS = (0.5, 10.0)  # F_s - F_c uniform in [0, 0.5 F_c + 10 N]
+V_S_RANGE = (2e-3, 2e-2)  # m/s: Stribeck velocity
+V_W_RANGE = (1e-3, 5e-3)  # m/s: width of the smooth sign (>= 1 mm/s; the fast simulator sub-steps by F_s / v_w)
+LUGRE_FRACTION = 0.25
+LUGRE_F_C_MIN = 5.0  # N: g(v) >= F_c divides the bristle rate sigma0 |v| / g
+SIGMA0_RANGE = (1e5, 1e6)  # N/m: bristle stiffness, log-uniform (Canudas de Wit et al. 1995 use 1e5)
+LUGRE_ZETA = (0.2, 0.8)  # damping ratio of the bristles with the carriage: sigma1 = 2 zeta sqrt(sigma0 M)
 
 
 @dataclass(frozen=True)
@@ -48,6 +70,11 @@ class CampaignConfig:
     sensors: str = "bench"
     heavy: bool = False
     decimation: int = 10
+    friction: str = "mixed"  # FRICTION_KINDS; campaigns stored before it existed are "none"
+
+    def __post_init__(self) -> None:
+        if self.friction not in FRICTION_KINDS:
+            raise ValueError(f"CampaignConfig.friction = {self.friction!r}: allowed values are {list(FRICTION_KINDS)}")
 
     def sim_config(self, Ts: float) -> fs.Config:
         n = int(round(self.duration / Ts))
@@ -75,12 +102,29 @@ class RunSpec:
 
 
 def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
-    """The draws of run ``index``: a function of (seed, index) only, so runs can be resumed/extended."""
+    """The draws of run ``index``: a function of (seed, index) only, so runs can be resumed/extended.
+
+    Parameters
+    ----------
+    cfg : CampaignConfig
+        The campaign (seed, heavy, friction kind).
+    index : int
+        Run index.
+    params : Params
+        Parameters (Table I, sensors) the draws scale.
+
+    Returns
+    -------
+    RunSpec
+        The run's draws; ``spread`` in the order of ``harness.fastsim.SPREAD_NAMES`` (SI units), the
+        friction F_c, F_s [N], v_s, v_w [m/s] drawn (``"static"``, ``"mixed"``) or the ``[plant]`` values
+        (``"none"``), and the LuGre sigma0 [N/m], sigma1 [N s/m] (0 for the static map).
+    """
     rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), int(index)]))
     pl = params.plant
     spread = {}
     u_V0 = float("nan")
-    for name in fs.SPREAD_NAMES:  # drawn for every name, in this order, whatever the options
+    for name in BASE_SPREAD_NAMES:  # drawn for every name, in this order, whatever the options
         if name == "V0":
             u_V0 = float(rng.uniform(0.0, 1.0))  # mapped once S is drawn
             continue
@@ -89,7 +133,6 @@ def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
         spread[name] = r if name in ("T", "phi_scale", "psi_scale") else r * getattr(pl, name)
     V0_lo, V0_hi = v0_range(params, spread["S"])
     spread["V0"] = V0_lo + u_V0 * (V0_hi - V0_lo)
-    spread = {n: spread[n] for n in fs.SPREAD_NAMES}
     m_heavy = float(rng.uniform(*HEAVY_MASS))
     if cfg.heavy:
         spread["M"] = m_heavy
@@ -100,6 +143,28 @@ def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
     p_offset = float(rng.uniform(*P_OFFSET_RANGE))
     delay = int(rng.choice(DELAY_CHOICES))
     noise_seed = int(rng.integers(0, 2**63 - 1))
+    # Friction last (see FRICTION_KINDS), every value drawn whatever the options.
+    F_c = float(rng.uniform(*F_C_RANGE))
+    stribeck = bool(rng.uniform() < STRIBECK_PROBABILITY)
+    u_excess = float(rng.uniform())
+
+    def peak(F_c_run: float) -> float:  # F_s [N] for the run's F_c
+        return F_c_run + u_excess * (F_S_EXCESS[0] * F_c_run + F_S_EXCESS[1]) if stribeck else F_c_run
+
+    v_s, v_w = float(rng.uniform(*V_S_RANGE)), float(rng.uniform(*V_W_RANGE))
+    lugre = bool(rng.uniform() < LUGRE_FRACTION)
+    sigma0 = float(10.0 ** rng.uniform(*np.log10(SIGMA0_RANGE)))
+    zeta = float(rng.uniform(*LUGRE_ZETA))
+    spread.update(sigma0=0.0, sigma1=0.0)  # the static map
+    if cfg.friction == "mixed" and lugre:
+        F_c_l = max(F_c, LUGRE_F_C_MIN)
+        spread.update(F_c=F_c_l, F_s=peak(F_c_l), v_s=v_s, v_w=v_w, sigma0=sigma0,
+                      sigma1=2.0 * zeta * float(np.sqrt(sigma0 * spread["M"])))
+    elif cfg.friction in ("static", "mixed"):
+        spread.update(F_c=F_c, F_s=peak(F_c), v_s=v_s, v_w=v_w)
+    else:
+        spread.update({n: float(getattr(pl, n)) for n in fs.FRICTION_SPREAD_NAMES})
+    spread = {n: spread[n] for n in fs.SPREAD_NAMES}
     return RunSpec(index=index, spread=spread, t_F=t_F, reference=reference, noise_scale=scale,
                    y_noise=scale * sp.y_noise, y_quant=sp.y_quant, p_noise=scale * sp.p_noise, p_offset=p_offset,
                    delay=delay, noise_seed=noise_seed)

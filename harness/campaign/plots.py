@@ -67,7 +67,8 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path
         spec = draw(cfg, i, params)
         p, noise = inputs(spec, p0, sim.config.n_samples, cfg.sensors, params)
         r = sim.run(p, noise)
-        lab = f"#{i}: t_F={spec.t_F:g}, {spec.reference}, M={spec.spread['M']:.2f}"
+        lab = (f"#{i}: t_F={spec.t_F:g}, {spec.reference}, M={spec.spread['M']:.2f}, "
+               f"F_c={spec.spread['F_c']:.0f} N, F_s={spec.spread['F_s']:.0f} N")
         if cfg.sensors == "bench":
             lab += f", noise x{spec.noise_scale:.2f}, offset {spec.p_offset / 1e3:.2f} kPa, delay {spec.delay}"
         axes[0].plot(r.t, r.y * 1e3, color=f"C{j}", label=lab)

@@ -14,11 +14,20 @@ from pathlib import Path
 from harness import fastsim as fs
 from harness.campaign.draws import (
     DELAY_CHOICES,
+    F_C_RANGE,
+    F_S_EXCESS,
+    LUGRE_F_C_MIN,
+    LUGRE_FRACTION,
+    LUGRE_ZETA,
     NOISE_SCALE_MAX,
     P_OFFSET_RANGE,
+    SIGMA0_RANGE,
     SPREAD_RANGES,
+    STRIBECK_PROBABILITY,
     V0_MAX_FACTOR,
     V0_STOP_MARGIN,
+    V_S_RANGE,
+    V_W_RANGE,
     CampaignConfig,
     draw,
     inputs,
@@ -29,6 +38,8 @@ from harness.campaign.failures import FAIL_MAX_SIGMA, METRIC_COLUMNS, SIM_FAIL_C
 from harness.campaign.storage import Rows, controller_settings, read_table, source_state, write_table
 
 BATCH = 25  # runs per Dask task: ~0.25 s of work at 10 s per run, amortises the scheduling
+# What a campaign stored before a CampaignConfig field existed ran with (its campaign.json lacks the key).
+LEGACY_CONFIG = {"friction": "none"}
 
 _SIMS: dict[str, fs.FastSim] = {}  # per worker process: library path -> loaded simulator
 
@@ -68,6 +79,19 @@ def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float, param
     return rows
 
 
+def _with_friction_columns(row: dict, cfg: CampaignConfig, params) -> dict:
+    """A stored row with the friction columns new rows have (a campaign stored before them lacks them).
+
+    Its draws are recomputed (a function of seed and index): with ``friction = "none"`` (the only kind
+    such a campaign resumes as) they are the [plant] friction its truth had.
+    """
+    missing = [k for k in fs.FRICTION_SPREAD_NAMES + fs.LUGRE_SPREAD_NAMES if f"spread_{k}" not in row]
+    if not missing:
+        return row
+    spread = draw(cfg, int(row["index"]), params).spread
+    return {**row, **{f"spread_{k}": spread[k] for k in missing}}
+
+
 def batches(indices: Sequence[int], size: int) -> list[list[int]]:
     """``indices`` cut into consecutive lists of at most ``size`` (the Dask tasks)."""
     return [list(indices[i:i + size]) for i in range(0, len(indices), size)]
@@ -87,7 +111,7 @@ def prepare(cfg: CampaignConfig, out: Path, params=None):
     meta: dict = {}
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())
-        old = meta["config"]
+        old = {**LEGACY_CONFIG, **meta["config"]}
         if old != asdict(cfg):
             raise ValueError(f"{out}: holds a campaign with config {old}; this one is {asdict(cfg)}: "
                              "use another --out (or delete it)")
@@ -97,6 +121,12 @@ def prepare(cfg: CampaignConfig, out: Path, params=None):
                  "V0_range": {"lo": f"S (y_stop + {V0_STOP_MARGIN:g} m)", "hi": f"{V0_MAX_FACTOR:g} V0"},
                  "sensors": {"noise_scale_max": NOISE_SCALE_MAX, "p_offset_range": P_OFFSET_RANGE,
                              "delay_choices": DELAY_CHOICES, **asdict(params.sensors)},
+                 "friction": {"kind": cfg.friction, "F_c_range": F_C_RANGE,
+                              "stribeck_probability": STRIBECK_PROBABILITY,
+                              "F_s_minus_F_c": f"U[0, 1] x ({F_S_EXCESS[0]:g} F_c + {F_S_EXCESS[1]:g} N)",
+                              "v_s_range": V_S_RANGE, "v_w_range": V_W_RANGE, "lugre_fraction": LUGRE_FRACTION,
+                              "lugre_F_c_min": LUGRE_F_C_MIN, "sigma0_range_log_uniform": SIGMA0_RANGE,
+                              "sigma1": f"2 zeta sqrt(sigma0 M), zeta in {list(LUGRE_ZETA)}"},
                  "controller": controller_settings(params), "fail_max_sigma": FAIL_MAX_SIGMA})
     sources = source_state(params)
     old_sources = meta.setdefault("sources", sources)  # why: the rows belong to the sources of the first execution
@@ -115,7 +145,7 @@ def execute(cfg: CampaignConfig, n: int, out: Path, *, workers: int = 2, schedul
 
     lib, p0, params = prepare(cfg, out, params)
     table_path = out / "runs.parquet"
-    old = read_table(table_path)
+    old = [_with_friction_columns(r, cfg, params) for r in read_table(table_path)]
     done = {int(r["index"]) for r in old}
     todo = [i for i in range(n) if i not in done]
     rows: list[dict] = []

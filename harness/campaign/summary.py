@@ -13,13 +13,22 @@ from codegen.publish import write_stamped
 from harness import fastsim as fs
 from harness.campaign.draws import (
     DELAY_CHOICES,
+    F_C_RANGE,
+    F_S_EXCESS,
+    LUGRE_F_C_MIN,
+    LUGRE_FRACTION,
+    LUGRE_ZETA,
     NOISE_SCALE_MAX,
     P_OFFSET_RANGE,
     REFERENCES,
+    SIGMA0_RANGE,
     SPREAD_RANGES,
+    STRIBECK_PROBABILITY,
     T_F_CHOICES,
     V0_MAX_FACTOR,
     V0_STOP_MARGIN,
+    V_S_RANGE,
+    V_W_RANGE,
     CampaignConfig,
     load_params,
     v0_range,
@@ -31,6 +40,7 @@ from harness.campaign.storage import Rows, column, controller_settings
 NOISE_SCALE_BINS = (0.0, 0.5, 1.0, 1.5, 2.0)  # summary: failure rate per noise-scale bin
 # summary: failure rate per bin of g = T / T_0 x psi_scale (the truth's opening-flow gain over the model's)
 GAIN_BINS = (0.9, 0.95, 0.97, 1.03, 1.05, 1.1)
+FRICTION_BINS = (0.0, 20.0, 40.0, 60.0, 80.0)  # N: summary, failure rate per bin of the truth's Coulomb F_c
 
 
 def _percentiles(x: np.ndarray) -> list[float]:
@@ -78,7 +88,7 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None,
         f"({V0_lo * 1e6:.1f} .. {V0_hi * 1e6:.1f} cm^3 at Table I S: the chamber bottom V0 / S stays beyond the "
         f"end stop y_stop = {params.plant.y_stop * 1e3:g} mm, where the former 0.9 V0 put it inside the stroke)"
         + f"{'; M in [17, 47] kg' if cfg.heavy else ''}; t_F in {list(T_F_CHOICES)} s; reference in "
-        f"{list(REFERENCES)}.", ""]
+        f"{list(REFERENCES)}.", "", _friction_line(cfg, params), ""]
     if cfg.sensors == "bench":
         lines += [f"Bench sensors (`harness.simulate.Sensors.bench`): noise scale s in [0, {NOISE_SCALE_MAX:g}], "
                   f"y noise std s x {sp.y_noise * 1e6:g} um, pressure noise std s x {sp.p_noise:g} Pa, y quantised "
@@ -112,12 +122,15 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None,
         T0 = params.plant.T
         lines += ["Failed runs (g = T / T_0 x psi_scale: the truth valve's opening-flow gain into the chamber "
                   "pressures relative to the controller's model, which uses T_0 and psi_scale = 1):", "",
-                  "| run | reference | t_F [s] | M [kg] | g | noise scale | offset [kPa] | delay | reason |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "| run | reference | t_F [s] | M [kg] | g | F_c [N] | F_s [N] | v_s [mm/s] | v_w [mm/s] "
+                  "| LuGre sigma0 [N/m] | noise scale | offset [kPa] | delay | reason |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in fails[:30]:
             lines.append(f"| {r['index']} | {r['reference']} | {r['t_F']:g} | {r['spread_M']:.2f} | "
-                         f"{r['spread_T'] / T0 * r['spread_psi_scale']:.3f} | {r['noise_scale']:.2f} | "
-                         f"{r['p_offset'] / 1e3:.2f} | {r['delay']} | {r['reason']} |")
+                         f"{r['spread_T'] / T0 * r['spread_psi_scale']:.3f} | {r['spread_F_c']:.1f} | "
+                         f"{r['spread_F_s']:.1f} | {r['spread_v_s'] * 1e3:.1f} | {r['spread_v_w'] * 1e3:.2f} | "
+                         f"{f'{r_s0:.2e}' if (r_s0 := r['spread_sigma0']) > 0 else '- (static)'} | "
+                         f"{r['noise_scale']:.2f} | {r['p_offset'] / 1e3:.2f} | {r['delay']} | {r['reason']} |")
         lines += ([f"({len(fails) - 30} more in runs.parquet.)"] if len(fails) > 30 else []) + [""]
     if n:
         g = column(table, "spread_T").astype(float) / params.plant.T * column(table, "spread_psi_scale").astype(float)
@@ -130,6 +143,8 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None,
             lines.append(f"| [{lo:g}, {hi:g}{']' if last_bin else ')'} | "
                          + " | ".join(_rate(failed, mask & (ref == rf)) for rf in REFERENCES) + " |")
         lines.append("")
+    if n:
+        lines += _friction_rates(table, failed)
     if cfg.sensors == "bench" and n:
         scale = column(table, "noise_scale").astype(float)
         edges = NOISE_SCALE_BINS
@@ -176,6 +191,44 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None,
         rates = [f"{100.0 * failed[bins == b].mean():.1f} %" if (bins == b).any() else "-" for b in range(3)]
         lines.append(f"| {col} | " + " | ".join(rates) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _friction_line(cfg: CampaignConfig, params) -> str:
+    """The friction draws of the summary (CampaignConfig.friction)."""
+    pl = params.plant
+    if cfg.friction == "none":
+        return (f"Truth seal friction: the [plant] values (F_c = {pl.F_c:g} N, F_s = {pl.F_s:g} N, v_s = "
+                f"{pl.v_s * 1e3:g} mm/s, v_w = {pl.v_w * 1e3:g} mm/s; `--friction none`).")
+    return (f"Truth seal friction (static map of design.plant.friction_force, drawn after every other draw): "
+            f"Coulomb F_c in [{F_C_RANGE[0]:g}, {F_C_RANGE[1]:g}] N; with probability {STRIBECK_PROBABILITY:g} a "
+            f"Stribeck peak F_s in [F_c, {1 + F_S_EXCESS[0]:g} F_c + {F_S_EXCESS[1]:g} N], else F_s = F_c; v_s in "
+            f"[{V_S_RANGE[0] * 1e3:g}, {V_S_RANGE[1] * 1e3:g}] mm/s, v_w in [{V_W_RANGE[0] * 1e3:g}, "
+            f"{V_W_RANGE[1] * 1e3:g}] mm/s."
+            + (f" With probability {LUGRE_FRACTION:g} the truth is the dynamic LuGre model instead (Canudas de Wit "
+               f"et al. 1995; design.plant.lugre_friction; bristle state z from 0) with the same F_c (at least "
+               f"{LUGRE_F_C_MIN:g} N), F_s and v_s, sigma0 log-uniform in [{SIGMA0_RANGE[0]:.0e}, "
+               f"{SIGMA0_RANGE[1]:.0e}] N/m, sigma1 = 2 zeta sqrt(sigma0 M) with zeta in [{LUGRE_ZETA[0]:g}, "
+               f"{LUGRE_ZETA[1]:g}]." if cfg.friction == "mixed" else "")
+            + f" The controller's model has the [plant] friction (F_c = {pl.F_c:g} N, F_s = {pl.F_s:g} N).")
+
+
+def _friction_rates(table: Rows, failed: np.ndarray) -> list[str]:
+    """Failure rate by the truth's Coulomb F_c (FRICTION_BINS): static map Coulomb only (F_s = F_c), with a
+    Stribeck peak, and LuGre."""
+    F_c, F_s = column(table, "spread_F_c").astype(float), column(table, "spread_F_s").astype(float)
+    lugre = column(table, "spread_sigma0").astype(float) > 0
+    stribeck = (F_s > F_c) & ~lugre
+    coulomb = ~stribeck & ~lugre
+    lines = ["Failure rate by the truth's Coulomb friction F_c: static map without and with a Stribeck peak "
+             "F_s > F_c, and the LuGre truth:", "",
+             "| F_c [N] | static, F_s = F_c | static, F_s > F_c | LuGre |", "|---|---|---|---|"]
+    edges = FRICTION_BINS
+    for j, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        last_bin = j == len(edges) - 2
+        mask = (F_c >= lo) & ((F_c <= hi) if last_bin else (F_c < hi))
+        lines.append(f"| [{lo:g}, {hi:g}{']' if last_bin else ')'} | {_rate(failed, mask & coulomb)} | "
+                     f"{_rate(failed, mask & stribeck)} | {_rate(failed, mask & lugre)} |")
+    return lines + [""]
 
 
 def report(table: Rows, cfg: CampaignConfig, out: Path, publish: Path | None = None, params=None) -> str:

@@ -40,6 +40,34 @@ reference's own floor.) 1 step is 36 times inside the margin, and the 20 s timed
 on a loaded 2-core machine; interleaved runs, ``python -m harness.bench_sim``). At
 h = 1 ms the pneumatic spring (~150 rad/s) gives h lambda ~ 0.15, far inside RK4's stability
 interval; the end stops keep their 16 sub-steps.
+
+Seal friction in the truth (spread keys F_c, F_s, v_s, v_w besides b_v, as ``design.plant.truth_rhs``):
+its slope b_v + F_s / v_w at v = 0 is a fast real mode, so each run takes the smallest level of
+``substep_levels`` (1, 2, 4, ... ``Config.max_substeps`` = 64, and 16 near a stop) with h x
+``friction_rate`` <= ``FRICTION_H_RATE`` = 2 (``model``; a run needing more than 64 fails
+``SIM_FAIL_FRICTION``). Measured against CVODES (tests/test_friction_truth.py; proposed, ideal sensors,
+4 s; the same figures to 3 digits with FRICTION_H_RATE 2.5, 1 and 0.5):
+
+===================================================  ==========  ==========
+truth friction                                       sub-steps   max |dy|
+===================================================  ==========  ==========
+Coulomb 20 N, poly, sine                             2           5.4e-10 m
+Coulomb 50 N, Stribeck 70 N, poly, sine              8           5.6e-09 m
+Coulomb 50 N, Stribeck 70 N, poly, constant          8           2.0e-08 m
+80 / 130 N, v_s 2 mm/s, v_w 1 mm/s, iso, sine        32          2.8e-09 m
+===================================================  ==========  ==========
+
+A 10 s run (iso valve, ideal sensors) costs 14 ms without seal friction, 21 ms at Coulomb 20 N, 53 ms
+at 50 / 70 N and 189 ms at the campaign's steepest corner (wall, one core).
+
+The dynamic LuGre truth (``harness.simulate.LuGre``; design.plant.lugre_truth_rhs) is a runtime choice
+of the same library: spread keys ``sigma0`` [N/m] > 0 and ``sigma1`` [N s/m] make the run's truth LuGre
+(bristle deflection ``z_lugre``, initial 0, in the state and the record; 0 with the static map). Its
+sub-steps follow ``simfail.lugre_rate`` at the sample's speed (the bristles relax at sigma0 |v| / g).
+Measured against CVODES (4 s): 7.1e-9 m at sigma0 = 1e5 (50 / 70 N, poly, sine), 3.1e-8 m at 3e5 (30 /
+40 N, iso, constant); 22 to 122 ms per 10 s run. At sigma0 = 1e6 with a steep Stribeck drop the closed
+loop's stick-slip is so sensitive that CVODES moves by 1.8e-4 m between RTOL 1e-10 and 1e-12: there no
+simulator is a 1 um reference, and a run's figures are reproducible, not integrator-independent.
 """
 
 from __future__ import annotations
@@ -48,7 +76,10 @@ from .cache import CACHE_DIR, DEFAULT_FLAGS, ROOT, Meta, compile_library
 from .layout import (
     ACC_NAMES,
     DEFAULT_CONTACT_SUBSTEPS,
+    DEFAULT_MAX_SUBSTEPS,
     DEFAULT_SUBSTEPS,
+    FRICTION_SPREAD_NAMES,
+    LUGRE_SPREAD_NAMES,
     MAX_DELAY,
     NOISE_NAMES,
     PARAM_NAMES,
@@ -56,6 +87,8 @@ from .layout import (
     PLANT_NAMES,
     SENSOR_KINDS,
     SPREAD_NAMES,
+    TRUTH_SPREAD_NAMES,
+    Z_NAME,
     Config,
     c_param_names,
     default_inputs,
@@ -66,6 +99,7 @@ from .layout import (
     rec_names,
     sensor_inputs,
     state_names,
+    substep_levels,
 )
 from .loader import FastRun, FastSim
 from .model import CONTACT_MARGIN, Functions, build
@@ -73,9 +107,12 @@ from .simfail import (
     FAIL_P_FACTOR,
     FAIL_V_FACTOR,
     FAIL_Y_PENETRATION,
+    FRICTION_H_RATE,
+    LUGRE_V_MARGIN,
     RK4_STABILITY,
     SIM_FAIL_ACC_NAMES,
     SIM_FAIL_CRITERIA,
+    SIM_FAIL_FRICTION,
     SIM_FAIL_NONFINITE,
     SIM_FAIL_PRESSURE,
     SIM_FAIL_STIFF,
@@ -83,14 +120,21 @@ from .simfail import (
     SIM_FAIL_VELOCITY,
     SIM_FAIL_VOLUME,
     describe_sim_fail,
+    friction_rate,
+    friction_slope,
+    friction_substeps,
+    lugre_rate,
+    run_friction_rate,
 )
 
 __all__ = [
-    "ACC_NAMES", "CACHE_DIR", "CONTACT_MARGIN", "DEFAULT_CONTACT_SUBSTEPS", "DEFAULT_FLAGS", "DEFAULT_SUBSTEPS",
-    "FAIL_P_FACTOR", "FAIL_V_FACTOR", "FAIL_Y_PENETRATION", "MAX_DELAY", "NOISE_NAMES", "PARAM_NAMES",
-    "PHASOR_NAMES", "PLANT_NAMES", "RK4_STABILITY", "ROOT", "SENSOR_KINDS", "SIM_FAIL_ACC_NAMES",
-    "SIM_FAIL_CRITERIA", "SIM_FAIL_NONFINITE", "SIM_FAIL_PRESSURE", "SIM_FAIL_STIFF", "SIM_FAIL_STROKE",
-    "SIM_FAIL_VELOCITY", "SIM_FAIL_VOLUME", "SPREAD_NAMES", "Config", "FastRun", "FastSim", "Functions", "Meta",
-    "build", "c_param_names", "compile_library", "default_inputs", "delay_names", "describe_sim_fail",
-    "harness_noise", "input_names", "n_force", "rec_names", "sensor_inputs", "state_names",
+    "ACC_NAMES", "CACHE_DIR", "CONTACT_MARGIN", "DEFAULT_CONTACT_SUBSTEPS", "DEFAULT_FLAGS", "DEFAULT_MAX_SUBSTEPS",
+    "DEFAULT_SUBSTEPS", "FAIL_P_FACTOR", "FAIL_V_FACTOR", "FAIL_Y_PENETRATION", "FRICTION_H_RATE",
+    "FRICTION_SPREAD_NAMES", "LUGRE_SPREAD_NAMES", "LUGRE_V_MARGIN", "MAX_DELAY", "NOISE_NAMES", "PARAM_NAMES",
+    "PHASOR_NAMES", "PLANT_NAMES", "RK4_STABILITY", "ROOT", "SENSOR_KINDS", "SIM_FAIL_ACC_NAMES", "SIM_FAIL_CRITERIA",
+    "SIM_FAIL_FRICTION", "SIM_FAIL_NONFINITE", "SIM_FAIL_PRESSURE", "SIM_FAIL_STIFF", "SIM_FAIL_STROKE",
+    "SIM_FAIL_VELOCITY", "SIM_FAIL_VOLUME", "SPREAD_NAMES", "TRUTH_SPREAD_NAMES", "Z_NAME", "Config", "FastRun",
+    "FastSim", "Functions", "Meta", "build", "c_param_names", "compile_library", "default_inputs", "delay_names",
+    "describe_sim_fail", "friction_rate", "friction_slope", "friction_substeps", "harness_noise", "input_names",
+    "lugre_rate", "n_force", "rec_names", "run_friction_rate", "sensor_inputs", "state_names", "substep_levels",
 ]

@@ -44,7 +44,8 @@ PAPER_EXPERIMENTS = (tuple(Experiment("proposed", v, r, DURATION) for v in ("pol
                      + tuple(Experiment("ism", "poly", r, ISM_DURATION) for r in REFERENCES))
 
 
-def reference_run(params: Params, kind: str, valve: str, ref, duration: float, sensors=None):
+def reference_run(params: Params, kind: str, valve: str, ref, duration: float, sensors=None, *,
+                  spread: dict[str, float] | None = None, friction=None):
     """One experiment in the reference harness (CVODES; ``harness.simulate.simulate``, t_F = 2 s).
 
     Parameters
@@ -61,6 +62,10 @@ def reference_run(params: Params, kind: str, valve: str, ref, duration: float, s
         Run length [s].
     sensors : harness.simulate.Sensors, optional
         Sensors (default: ideal).
+    spread : dict of str to float, optional
+        Truth-plant spread (``design.plant.truth_rhs``, e.g. the friction F_c, F_s [N], v_s, v_w [m/s]).
+    friction : harness.simulate.LuGre, optional
+        A LuGre truth in place of the static friction map (its sigma0 [N/m], sigma1 [N s/m]).
 
     Returns
     -------
@@ -70,17 +75,18 @@ def reference_run(params: Params, kind: str, valve: str, ref, duration: float, s
     from harness import simulate as sim
 
     return sim.simulate(params, sim.SymbolicController(kind, params=params), t_F=2.0, duration=duration,
-                        reference=ref, valve=valve, sensors=sensors or sim.Sensors())
+                        reference=ref, valve=valve, sensors=sensors or sim.Sensors(), spread=spread,
+                        friction=friction)
 
 
 def fast_run(params: Params, kind: str, valve: str, ref, duration: float, sensors=None, *,
-             substeps: int | None = None) -> FastRun:
+             substeps: int | None = None, spread: dict[str, float] | None = None, friction=None) -> FastRun:
     """The same experiment as :func:`reference_run` in the fast simulator (the same sensor noise stream).
 
     Parameters
     ----------
-    params, kind, valve, ref, duration, sensors
-        As :func:`reference_run`.
+    params, kind, valve, ref, duration, sensors, spread, friction
+        As :func:`reference_run` (the LuGre sigmas become the runtime inputs sigma0, sigma1).
     substeps : int, optional
         RK4 steps per sample (default: ``Config``'s).
 
@@ -97,15 +103,16 @@ def fast_run(params: Params, kind: str, valve: str, ref, duration: float, sensor
     steps = {} if substeps is None else {"substeps": substeps}
     cfg = Config(kind=kind, valve=valve, sensors=sensors.kind, n_samples=n, decimation=1, **steps)
     p = default_inputs(params, t_F=2.0, ref_amp=ref.amp, ref_omega=ref.omega, ref_offset=ref.offset,
-                       p0=sim.leak_equilibrium(params, valve), **kw)
+                       p0=sim.leak_equilibrium(params, valve, spread), **kw, **(spread or {}),
+                       **({} if friction is None else {"sigma0": friction.sigma0, "sigma1": friction.sigma1}))
     return FastSim.load(params, cfg).run(p, noise)
 
 
 def reference_pair(params: Params, kind: str, valve: str, ref, duration: float, sensors=None, *,
-                   substeps: int | None = None):
-    """(:func:`reference_run`, :func:`fast_run`) of one experiment, with the same sensors."""
-    return (reference_run(params, kind, valve, ref, duration, sensors),
-            fast_run(params, kind, valve, ref, duration, sensors, substeps=substeps))
+                   substeps: int | None = None, spread: dict[str, float] | None = None, friction=None):
+    """(:func:`reference_run`, :func:`fast_run`) of one experiment, with the same sensors and truth."""
+    return (reference_run(params, kind, valve, ref, duration, sensors, spread=spread, friction=friction),
+            fast_run(params, kind, valve, ref, duration, sensors, substeps=substeps, spread=spread, friction=friction))
 
 
 def agreement_window(params: Params, run, fast: FastRun) -> int:

@@ -63,8 +63,8 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
                     flags: tuple[str, ...] = DEFAULT_FLAGS, inline_minmax: bool = True) -> Path:
     """Generate C for ``cfg``, compile it into ``cache_dir/<hash>/`` (if not there yet); return the .so path.
 
-    The cache key is the SHA-256 of the generated source (plus the compiler flags), so any change of
-    the controller, the plant or the parameters gives a new library.
+    The cache key is the SHA-256 of the generated source (plus the compiler flags and the layout's
+    names), so any change of the controller, the plant or the parameters gives a new library.
 
     Parameters
     ----------
@@ -93,7 +93,9 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
         cg.generate(tmp + os.sep)
         src = Path(tmp, "fastsim_run.c").read_text()
     src = f"/* harness.fastsim {json.dumps(asdict(cfg))} */\n" + (INLINE_MINMAX if inline_minmax else "") + src
-    key = hashlib.sha256((src + "\n" + cc + " " + " ".join(flags)).encode()).hexdigest()[:16]
+    # why the names too: meta.json records them, and a renamed entry leaves the C source as it was
+    names = json.dumps([state_names(cfg.max_delay), rec_names(), c_param_names(cfg), input_names(cfg)])
+    key = hashlib.sha256((src + "\n" + cc + " " + " ".join(flags) + "\n" + names).encode()).hexdigest()[:16]
     out = Path(cache_dir) / key
     lib = out / "fastsim_run.so"
     meta_path = out / "meta.json"

@@ -18,7 +18,15 @@ from harness import metrics
 
 from .simfail import SIM_FAIL_ACC_NAMES
 
-SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale")
+# Truth-plant spread (design.plant.truth_rhs's keys). The seal friction F_c, F_s, v_s, v_w (design.plant.friction_force)
+# comes after the original seven, so that the names and draws of the earlier spread keep their places.
+FRICTION_SPREAD_NAMES = ("F_c", "F_s", "v_s", "v_w")
+TRUTH_SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale", *FRICTION_SPREAD_NAMES)
+# LuGre friction (design.plant.lugre_friction): bristle stiffness sigma0 [N/m] and damping sigma1 [N s/m].
+# sigma0 > 0 makes the run's truth the LuGre model (with b_v, F_c, F_s, v_s of the spread; v_w unused) in
+# place of the static map; 0, the default, keeps the static map.
+LUGRE_SPREAD_NAMES = ("sigma0", "sigma1")
+SPREAD_NAMES = TRUTH_SPREAD_NAMES + LUGRE_SPREAD_NAMES
 PARAM_NAMES = SPREAD_NAMES + (
     "t_F",         # s    predefined convergence time passed to init
     "ref_amp",     # m    y_ref = ref_offset + ref_amp sin(ref_omega t)
@@ -38,6 +46,9 @@ NOISE_NAMES = ("y_noise", "p_N_noise", "p_P_noise")
 # loop, and no per-sample arrays to build in numpy: both cost as much as the simulation itself).
 PHASOR_NAMES = ("sin_ref", "cos_ref", "sin_F", "cos_F")
 PLANT_NAMES = ("p_N", "p_P", "v", "y")
+# The LuGre bristle deflection [m]: a plant state of every run (0 throughout with the static map), kept at
+# the end of the state and of the record so that the other entries keep their places.
+Z_NAME = "z_lugre"
 # In-loop accumulators (every sample, independent of the recording decimation): the metrics of
 # harness.metrics, then the simulator-failure record.
 ACC_NAMES = metrics.ACC_NAMES + SIM_FAIL_ACC_NAMES
@@ -48,6 +59,10 @@ MAX_DELAY = 10  # samples: harness.simulate.Sensors' range
 # experiment (harness.fastsim.accuracy; figures in the package docstring).
 DEFAULT_SUBSTEPS = 1
 DEFAULT_CONTACT_SUBSTEPS = 16
+# Most RK4 steps per sample the friction-adaptive choice may take (substep_levels): the campaign's steepest
+# static friction (F_s = 130 N over v_w = 1 mm/s, v_s = 2 mm/s, on 2.72 kg) needs 27 (level 32); 64 leaves
+# a factor 2 for studies beyond it.
+DEFAULT_MAX_SUBSTEPS = 64
 
 
 def delay_names(max_delay: int) -> tuple[str, ...]:
@@ -61,13 +76,13 @@ def state_names(max_delay: int = 1) -> tuple[str, ...]:
     Built from ``control_law.STATE_NAMES`` each call: the controller's layout may grow.
     """
     return (PLANT_NAMES + tuple("c_" + n for n in control_law.STATE_NAMES) + delay_names(max_delay) + ("k",)
-            + PHASOR_NAMES + ACC_NAMES)
+            + PHASOR_NAMES + ACC_NAMES + (Z_NAME,))
 
 
 def rec_names() -> tuple[str, ...]:
     """Names of one recorded sample (columns of :attr:`FastRun.rec`)."""
     return (("t",) + PLANT_NAMES + ("u",) + tuple("m_" + n for n in control_law.MEAS_NAMES)
-            + control_law.REF_NAMES + control_law.DIAG_NAMES)
+            + control_law.REF_NAMES + control_law.DIAG_NAMES + (Z_NAME,))
 
 
 
@@ -98,6 +113,10 @@ class Config:
     contact_substeps : int
         RK4 steps per sample that may reach an end stop (a multiple of ``substeps``; equal values
         disable the switch).
+    max_substeps : int
+        Most RK4 steps per sample the friction-adaptive choice may take (``substeps`` times a power of 2,
+        a multiple of ``contact_substeps``): a run whose friction slope (``harness.fastsim.simfail.
+        friction_rate``) needs more is a simulator failure (``SIM_FAIL_FRICTION``), not an unstable step.
     """
 
     kind: str = "proposed"       # controller
@@ -108,6 +127,7 @@ class Config:
     decimation: int = 10         # samples per record
     substeps: int = DEFAULT_SUBSTEPS                  # RK4 steps per sample off the stops
     contact_substeps: int = DEFAULT_CONTACT_SUBSTEPS  # RK4 steps per sample near a stop
+    max_substeps: int = DEFAULT_MAX_SUBSTEPS          # RK4 steps per sample at most (steep friction)
 
     def __post_init__(self) -> None:
         if self.kind not in ("proposed", "ism"):
@@ -118,12 +138,16 @@ class Config:
             raise ValueError(f"Config.sensors = {self.sensors!r}: allowed values are {list(SENSOR_KINDS)}")
         if not (isinstance(self.max_delay, int) and 0 <= self.max_delay <= MAX_DELAY):
             raise ValueError(f"Config.max_delay = {self.max_delay!r}: allowed range is 0 .. {MAX_DELAY}")
-        for name in ("n_samples", "decimation", "substeps", "contact_substeps"):
+        for name in ("n_samples", "decimation", "substeps", "contact_substeps", "max_substeps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Config.{name} = {getattr(self, name)!r}: allowed range is [1, inf)")
         if self.contact_substeps % self.substeps:
             raise ValueError(f"Config.contact_substeps = {self.contact_substeps}: must be a multiple of substeps "
                              f"= {self.substeps}")
+        ratio = self.max_substeps // self.substeps
+        if (self.max_substeps % self.substeps or ratio & (ratio - 1) or self.max_substeps % self.contact_substeps):
+            raise ValueError(f"Config.max_substeps = {self.max_substeps}: must be substeps = {self.substeps} times a "
+                             f"power of 2 and a multiple of contact_substeps = {self.contact_substeps}")
         if self.n_samples % self.decimation:
             raise ValueError(f"Config.n_samples = {self.n_samples}: must be a multiple of decimation "
                              f"= {self.decimation}")
@@ -145,19 +169,52 @@ def default_inputs(params: Params, *, t_F: float = 2.0, ref_amp: float = 0.04, r
         from harness.simulate import leak_equilibrium
 
         p0 = leak_equilibrium(params, "poly")
-    vals = {"M": pl.M, "b_v": pl.b_v, "V0": pl.V0, "S": pl.S, "T": pl.T, "phi_scale": 1.0, "psi_scale": 1.0}
+    vals = {"M": pl.M, "b_v": pl.b_v, "V0": pl.V0, "S": pl.S, "T": pl.T, "phi_scale": 1.0, "psi_scale": 1.0,
+            **{n: getattr(pl, n) for n in FRICTION_SPREAD_NAMES},  # the [plant] friction (F_c = F_s = 0: none)
+            "sigma0": 0.0, "sigma1": 0.0}  # the static map
     vals.update(spread)
+    if vals["sigma0"] != 0.0 and not (vals["sigma0"] > 0 and vals["sigma1"] >= 0 and vals["F_c"] > 0
+                                      and vals["F_s"] > 0):
+        raise ValueError(f"LuGre truth (sigma0 = {vals['sigma0']!r} N/m): needs sigma0 > 0, sigma1 >= 0 and F_c, "
+                         f"F_s > 0 (g(v) divides); got sigma1 = {vals['sigma1']!r}, F_c = {vals['F_c']!r}, "
+                         f"F_s = {vals['F_s']!r}")
     vals.update(t_F=t_F, ref_amp=ref_amp, ref_omega=ref_omega, ref_offset=ref_offset, F_amp=F_amp, F_omega=F_omega,
                 y_quant=y_quant, p_offset=p_offset, delay=delay, p0_N=p0, p0_P=p0)
     return np.array([float(vals[n]) for n in PARAM_NAMES])
 
 
-def n_force(cfg: Config) -> int:
-    """Force values per sample: F_ext at the finest RK4 stage times t_k + j h / 2, j = 0 .. 2 contact_substeps.
+def substep_levels(cfg: Config) -> tuple[int, ...]:
+    """The RK4 sub-step counts per sample the generated integrator can switch between, ascending.
 
-    The coarse integrator uses every (contact_substeps / substeps)-th of them.
+    ``substeps`` times the powers of 2 up to ``max_substeps``, and ``contact_substeps``; the loop takes,
+    per sample, the smallest that covers both the end stop (near one: at least ``contact_substeps``) and
+    the run's friction slope (``harness.fastsim.simfail.friction_substeps``).
+
+    Parameters
+    ----------
+    cfg : Config
+        The sub-step settings.
+
+    Returns
+    -------
+    tuple of int
+        Sub-step counts [steps per sample], each a divisor of ``max_substeps``.
     """
-    return 2 * cfg.contact_substeps + 1
+    levels = {cfg.contact_substeps}
+    n = cfg.substeps
+    while n <= cfg.max_substeps:
+        levels.add(n)
+        n *= 2
+    return tuple(sorted(levels))
+
+
+def n_force(cfg: Config) -> int:
+    """Force values per sample: F_ext at the finest RK4 stage times t_k + j h / 2, j = 0 .. 2 max_substeps.
+
+    Every sub-step count the integrator may take (``substep_levels``) divides ``max_substeps``, so each
+    uses every (max_substeps / count)-th of them.
+    """
+    return 2 * cfg.max_substeps + 1
 
 
 def c_param_names(cfg: Config) -> tuple[str, ...]:

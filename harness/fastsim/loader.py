@@ -181,7 +181,7 @@ class FastSim:
         P.update(ref_rot_c=np.cos(P["ref_omega"] * Ts), ref_rot_s=np.sin(P["ref_omega"] * Ts),
                  F_rot_c=np.cos(P["F_omega"] * Ts), F_rot_s=np.sin(P["F_omega"] * Ts))
         for j in range(1, n_force(cfg)):
-            tau = j * Ts / cfg.contact_substeps / 2.0  # the finest stage grid (see n_force)
+            tau = j * Ts / cfg.max_substeps / 2.0  # the finest stage grid (see n_force)
             P[f"F_tau_c{j}"], P[f"F_tau_s{j}"] = np.cos(P["F_omega"] * tau), np.sin(P["F_omega"] * tau)
         return np.array([P[k] for k in c_param_names(cfg)]), noise
 

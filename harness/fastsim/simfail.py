@@ -4,7 +4,10 @@ Every sample checks the plant state it starts from, and the step it is about to 
 :data:`SIM_FAIL_CRITERIA` (non-finite; a pressure < 0 or > FAIL_P_FACTOR p_s; a chamber volume
 V0 +/- S y <= 0, where the model is singular; |y| beyond y_stop + FAIL_Y_PENETRATION, which the stops'
 spring-damper makes physically impossible; |v| > FAIL_V_FACTOR v_max; a sub-step outside RK4's
-stability interval for the linearised mechanics, pneumatic spring plus the stop when near it), and
+stability interval for the linearised mechanics, pneumatic spring plus the stop when near it, with the
+seal friction's steepest slope as damping; a sub-step too long for the friction's fastest mode,
+:data:`FRICTION_H_RATE` (the static map's slope, or a LuGre truth's bristle modes at the sample's
+speed, :func:`lugre_rate`), which only a run needing more than ``Config.max_substeps`` takes), and
 the final state is checked too. The stability check covers the mechanical modes only (the valve
 flow's own stiffness, h lambda ~ 0.07 at Table I, has an unbounded derivative at p -> p_s for the ISO
 valve, so a Jacobian-based check would flag sound steps): a flow-driven blow-up is caught by its
@@ -37,9 +40,11 @@ SIM_FAIL_VOLUME = 1 << 2      # V0 + S y <= 0 or V0 - S y <= 0: the model (1/V) 
 SIM_FAIL_STROKE = 1 << 3      # |y| > y_stop + FAIL_Y_PENETRATION
 SIM_FAIL_VELOCITY = 1 << 4    # |v| > FAIL_V_FACTOR v_max
 SIM_FAIL_STIFF = 1 << 5       # h |lambda| > RK4_STABILITY for the step about to be taken
+SIM_FAIL_FRICTION = 1 << 6    # h x friction rate > FRICTION_H_RATE: Config.max_substeps cannot resolve the friction
 SIM_FAIL_CRITERIA = ((SIM_FAIL_NONFINITE, "non-finite state"), (SIM_FAIL_PRESSURE, "pressure out of range"),
                      (SIM_FAIL_VOLUME, "chamber volume <= 0"), (SIM_FAIL_STROKE, "far beyond the end stop"),
-                     (SIM_FAIL_VELOCITY, "absurd velocity"), (SIM_FAIL_STIFF, "RK4 step unstable"))
+                     (SIM_FAIL_VELOCITY, "absurd velocity"), (SIM_FAIL_STIFF, "RK4 step unstable"),
+                     (SIM_FAIL_FRICTION, "friction too steep for max_substeps"))
 # 20 p_s = 140 bar: compressing a chamber fed at <= 7 bar never gets there in a valid run (max 8.3 bar).
 FAIL_P_FACTOR = 20.0
 # The stop needs k_stop * 5 mm = 50 kN to be pushed 5 mm in; the actuator makes ~3.2 kN (S p_s), and
@@ -50,6 +55,22 @@ FAIL_V_FACTOR = 10.0
 # Classical RK4's stability interval on the negative real axis (-2.785, 0]; the region reaches 2.83 on
 # the imaginary axis, so |h lambda| <= 2.785 is inside it for the damped and the oscillating modes.
 RK4_STABILITY = 2.785
+# The seal friction's slope (design.plant.friction_force) is a velocity feedback of up to
+# b_v + max(F_c, F_s) / v_w [N/(m/s)] at v = 0: 70 N over v_w = 2 mm/s on 3.4 kg is a real mode of
+# -1.0e4 1/s, h |lambda| = 10 at one step per sample (friction_rate: without b_v, which the stiffness
+# check covers as before). The integrator takes as many sub-steps as keep
+# h x friction_rate <= FRICTION_H_RATE, inside RK4's stability interval (2.785) with the pneumatic spring
+# added; a run that would need more than Config.max_substeps fails SIM_FAIL_FRICTION. Measured against
+# CVODES (proposed, 4 s; figures in harness.fastsim's docstring): 2.5, 1.0 and 0.5 give the same max
+# |dy| to 3 digits (5.6e-9 m to 2.0e-8 m, 25 times inside the 0.5 um margin), so 2 costs half of 1.
+FRICTION_H_RATE = 2.0
+# LuGre truth (sigma0 > 0): its bristle modes depend on the speed (design.plant.lugre_friction: z relaxes at
+# sigma0 |v| / g), so the count is chosen per sample for 2 |v| + LUGRE_V_MARGIN, which covers the speed
+# the sample can reach (|dv| <= a Ts ~ 5 mm/s at the campaign's accelerations) and is checked at the next.
+LUGRE_V_MARGIN = 0.02  # m/s
+# max over u of 2 u / (1 + u^2)^2 (at u = 1 / sqrt 3): the steepest slope of the rational Stribeck term, per
+# (F_s - F_c) / v_s.
+STRIBECK_SLOPE = 3.0 * math.sqrt(3.0) / 8.0
 # The failure accumulators of the loop state (after the metric accumulators of harness.metrics).
 SIM_FAIL_ACC_NAMES = ("n_nonfinite", "n_sim_fail", "k_sim_fail", "sim_fail_bits")
 SIM_FAIL_ACC0 = {"n_nonfinite": 0.0, "n_sim_fail": 0.0, "k_sim_fail": -1.0, "sim_fail_bits": 0.0}
@@ -64,6 +85,124 @@ def _finite(x: ca.SX) -> ca.SX:
     return finite
 
 
+def friction_slope(P: dict[str, ca.SX]) -> ca.SX:
+    r"""A bound on |dF_f/dv| [N/(m/s)] of the truth's static friction over every velocity.
+
+    With :math:`F_f = b_v v + s(v)\, v / \sqrt{v^2 + v_w^2}`, :math:`s` the Stribeck curve between F_c
+    and F_s (design.plant.friction_force): the smooth sign's slope is at most 1 / v_w (at v = 0) and
+    :math:`|s'| \le` :data:`STRIBECK_SLOPE` :math:`|F_s - F_c| / v_s`, so
+
+    .. math:: |F_f'(v)| \le |b_v| + \max(|F_c|, |F_s|) / v_w + 0.65\, |F_s - F_c| / v_s
+
+    (b_v + F_s / v_w at v = 0 when F_s >= F_c). With F_c = F_s = 0 it is b_v.
+
+    Parameters
+    ----------
+    P : dict
+        The generated code's parameters by name: ``b_v`` [N/(m/s)], ``F_c``, ``F_s`` [N], ``v_s``, ``v_w`` [m/s].
+
+    Returns
+    -------
+    casadi.SX
+        The bound [N/(m/s)].
+    """
+    F_c, F_s = ca.fabs(P["F_c"]), ca.fabs(P["F_s"])
+    return (ca.fabs(P["b_v"]) + ca.fmax(F_c, F_s) / P["v_w"]
+            + STRIBECK_SLOPE * ca.fabs(P["F_s"] - P["F_c"]) / P["v_s"])
+
+
+def friction_rate(P: dict[str, ca.SX]) -> ca.SX:
+    """The seal friction's fastest mode [1/s]: :func:`friction_slope` without the viscous b_v, over M.
+
+    The viscous part is left to the stiffness check, as before the seal friction existed (b_v / M = 15
+    1/s at Table I): a carriage too light for RK4 stays a simulator failure rather than a run that
+    silently takes 32 sub-steps.
+
+    Parameters
+    ----------
+    P : dict
+        As :func:`friction_slope`, and the moving mass ``M`` [kg].
+
+    Returns
+    -------
+    casadi.SX
+        (max(|F_c|, |F_s|) / v_w + STRIBECK_SLOPE |F_s - F_c| / v_s) / M [1/s].
+    """
+    return (friction_slope(P) - ca.fabs(P["b_v"])) / P["M"]
+
+
+def lugre_rate(P: dict[str, ca.SX], speed: ca.SX) -> ca.SX:
+    r"""A bound on the fastest mode [1/s] of the LuGre truth's carriage and bristles at speed ``speed``.
+
+    Linearised in (v, w = omega z), omega = sqrt(sigma0 / M), with a = sigma0 |v| / g_min the bristles'
+    relaxation rate and :math:`|\partial \dot z / \partial v| \le 2` (|z| <= g / sigma0): the
+    infinity norm of the Jacobian,
+
+    .. math:: \max\big(2\omega + a,\ (2\sigma_1 + |b_v|) / M + \omega + \sigma_1 a / (M \omega)\big)
+
+    bounds every eigenvalue. The pneumatic spring and the stops are the stiffness check's.
+
+    Parameters
+    ----------
+    P : dict
+        The generated code's parameters by name: ``M`` [kg], ``b_v`` [N/(m/s)], ``F_c``, ``F_s`` [N],
+        ``sigma0`` [N/m], ``sigma1`` [N s/m].
+    speed : casadi.SX
+        |v| the bound is for [m/s].
+
+    Returns
+    -------
+    casadi.SX
+        The bound [1/s].
+    """
+    M, s1 = P["M"], P["sigma1"]
+    # why the floors: run_friction_rate evaluates this for the static map too (sigma0 = 0, F_c = 0 allowed),
+    # where it must not divide by zero; a LuGre truth has sigma0 ~ 1e5 N/m and F_c, F_s > 0
+    s0 = ca.fmax(ca.fabs(P["sigma0"]), 1.0)
+    omega = ca.sqrt(s0 / M)
+    a = s0 * speed / ca.fmax(ca.fmin(ca.fabs(P["F_c"]), ca.fabs(P["F_s"])), 1e-6)
+    return ca.fmax(2.0 * omega + a, (2.0 * ca.fabs(s1) + ca.fabs(P["b_v"])) / M + omega + ca.fabs(s1) * a / (M * omega))
+
+
+def run_friction_rate(P: dict[str, ca.SX], speed: ca.SX) -> ca.SX:
+    """The rate the sub-steps must resolve [1/s]: :func:`lugre_rate` at ``speed`` for a LuGre truth
+    (sigma0 > 0), else :func:`friction_rate` (the static map's, the same at every speed).
+
+    Parameters
+    ----------
+    P : dict
+        As :func:`friction_rate` and :func:`lugre_rate`.
+    speed : casadi.SX
+        |v| [m/s] (LuGre only).
+
+    Returns
+    -------
+    casadi.SX
+        The rate [1/s].
+    """
+    return ca.if_else(P["sigma0"] > 0, lugre_rate(P, speed), friction_rate(P))
+
+
+def friction_substeps(params: Params, P: dict[str, ca.SX], v: ca.SX | float = 0.0) -> ca.SX:
+    """RK4 steps per sample that keep h x the friction's rate <= :data:`FRICTION_H_RATE`.
+
+    Parameters
+    ----------
+    params : Params
+        Design parameters (the sample time Ts [s]).
+    P : dict
+        As :func:`run_friction_rate`.
+    v : casadi.SX or float
+        Velocity at the sample [m/s]: a LuGre truth's count is for 2 |v| + :data:`LUGRE_V_MARGIN`.
+
+    Returns
+    -------
+    casadi.SX
+        Ts x rate / FRICTION_H_RATE [steps per sample, real; the integrator rounds up to a level].
+    """
+    return run_friction_rate(P, 2.0 * ca.fabs(v) + LUGRE_V_MARGIN) * params.controller.Ts / FRICTION_H_RATE
+
+
 def sim_fail_bits(params: Params, P: dict[str, ca.SX], x: ca.SX, h: ca.SX | float | None = None,
                   near: ca.SX | float = 0.0) -> ca.SX:
     """Sum of the :data:`SIM_FAIL_CRITERIA` bits that plant state ``x`` fails (0: none).
@@ -73,7 +212,8 @@ def sim_fail_bits(params: Params, P: dict[str, ca.SX], x: ca.SX, h: ca.SX | floa
     params : Params
         Design parameters (plant limits, supply pressure, v_max).
     P : dict
-        The generated code's parameters by name (the truth spread ``M``, ``b_v``, ``V0``, ``S``).
+        The generated code's parameters by name (the truth spread ``M``, ``V0``, ``S`` and the friction
+        ``b_v``, ``F_c``, ``F_s``, ``v_s``, ``v_w``).
     x : casadi.SX
         Plant state (p_N [Pa], p_P [Pa], v [m/s], y [m]).
     h : casadi.SX or float, optional
@@ -111,11 +251,17 @@ def sim_fail_bits(params: Params, P: dict[str, ca.SX], x: ca.SX, h: ca.SX | floa
         Vp = ca.if_else(V_P > 0, V_P, 1.0)  # why: both if_else branches are evaluated; avoid p / 0
         Vn = ca.if_else(V_N > 0, V_N, 1.0)
         K = pl.k * S * S * (p_P / Vp + p_N / Vn) + ca.if_else(near, pl.k_stop, 0.0)
-        c = P["b_v"] + ca.if_else(near, pl.c_stop, 0.0)
+        # the friction's slope is velocity feedback: its bound enters as damping (b_v when F_c = F_s = 0); a
+        # LuGre truth's bristle modes are the friction check's (lugre_rate), its viscous b_v is here
+        c = ca.if_else(P["sigma0"] > 0, ca.fabs(P["b_v"]), friction_slope(P)) + ca.if_else(near, pl.c_stop, 0.0)
         L = RK4_STABILITY / h
         stiff_ok = ca.logic_and(ca.logic_and(K <= M * L * L, c <= 2.0 * M * L), M * L * L - c * L + K >= 0)
         flags.append((ca.logic_and(ca.logic_and(finite, ca.logic_and(p_ok, V_ok)), ca.logic_not(stiff_ok)),
                       SIM_FAIL_STIFF))
+        # why a margin: the chosen sub-step count is >= friction_substeps, so h x rate <= FRICTION_H_RATE up
+        # to rounding; only a run that needed more than Config.max_substeps exceeds it.
+        resolved = h * run_friction_rate(P, ca.fabs(v)) <= FRICTION_H_RATE * (1.0 + 1e-9)
+        flags.append((ca.logic_not(resolved), SIM_FAIL_FRICTION))
     return _bits(flags)
 
 
