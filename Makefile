@@ -50,8 +50,8 @@ identify: venv
 tune: venv
 	$(PYTHON) -m harness.tune --out report/tune
 
-## report: the paper's experiments on bench and ideal sensors (figures, metrics, gain study) and the issue-11
-## targets, symbolic controller, into report/experiments/; report-c runs the compiled one into report/c
+## report: the paper's experiments on bench and ideal sensors (figures, metrics, gain study) and the bench-sensor
+## acceptance targets, symbolic controller, into report/experiments/; report-c runs the compiled one into report/c
 report: venv
 	mkdir -p report/experiments/figures
 	$(PYTHON) -m harness.experiments --out report/experiments --sensors bench
