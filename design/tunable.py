@@ -218,6 +218,48 @@ def vector(params: Params, kind: str) -> np.ndarray:
     return np.concatenate([values(params, kind)[t.name] for t in table(params, kind)])
 
 
+def replaced(entries: tuple[Tunable, ...], par: np.ndarray, new: dict[str, float]) -> np.ndarray:
+    """``par`` with scalar entries replaced by name, each value checked against its range.
+
+    Parameters
+    ----------
+    entries : tuple of Tunable
+        The struct's layout (:func:`table`).
+    par : numpy.ndarray
+        The values in struct order (:func:`vector`).
+    new : dict of str to float
+        Name -> value, in the entry's unit (``Tunable.unit``).
+
+    Returns
+    -------
+    numpy.ndarray
+        A new ``par``; ``par`` itself is not changed.
+
+    Raises
+    ------
+    ValueError
+        For an unknown or non-scalar name, or a value outside the entry's range.
+    """
+    out = np.array(par, dtype=float)
+    offset: dict[str, tuple[int, Tunable]] = {}
+    i = 0
+    for t in entries:
+        offset[t.name] = (i, t)
+        i += t.size
+    if out.shape != (i,):
+        raise ValueError(f"par has shape {out.shape}: the layout holds {i} values")
+    for name, value in new.items():
+        if name not in offset or offset[name][1].size != 1:
+            scalars = [t.name for t in entries if t.size == 1]
+            raise ValueError(f"tunables[{name!r}]: not a scalar run-time parameter; allowed are {scalars}")
+        j, t = offset[name]
+        if not t.admits(float(value)):
+            raise ValueError(f"tunables[{name!r}] = {value!r} {t.unit}: allowed range is "
+                             f"{'(' if t.lo_open else '['}{t.lo:g}, {t.hi:g}]")
+        out[j] = float(value)
+    return out
+
+
 def symbols(params: Params, kind: str) -> tuple[ca.SX, dict[str, ca.SX]]:
     """A symbolic ``par`` vector and its named views (matrices reshaped, column-major).
 

@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from codegen.capi import as_vector
-from design import control_law
+from design import control_law, tunable
 from design import params as params_mod
 from design.params import Params
 
@@ -146,19 +146,4 @@ def retuned(ctrl: control_law.Controller, tunables: dict[str, float]) -> np.ndar
     ValueError
         For an unknown or non-scalar name, or a value outside the entry's range.
     """
-    par = np.array(ctrl.par, dtype=float)
-    offset = {}
-    i = 0
-    for t in ctrl.tunables:
-        offset[t.name] = (i, t)
-        i += t.size
-    for name, value in tunables.items():
-        if name not in offset or offset[name][1].size != 1:
-            scalars = [t.name for t in ctrl.tunables if t.size == 1]
-            raise ValueError(f"tunables[{name!r}]: not a scalar run-time parameter; allowed are {scalars}")
-        j, t = offset[name]
-        if not t.admits(float(value)):
-            raise ValueError(f"tunables[{name!r}] = {value!r} {t.unit}: allowed range is "
-                             f"{'(' if t.lo_open else '['}{t.lo:g}, {t.hi:g}]")
-        par[j] = float(value)
-    return par
+    return tunable.replaced(ctrl.tunables, ctrl.par, tunables)

@@ -7,10 +7,13 @@ know, as the campaign draws them.
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
 
+from design import tunable
 from design.params import load
 from design.plant import lugre_friction, lugre_truth_rhs
 from harness import fastsim as fs
@@ -170,3 +173,46 @@ def test_lugre_closed_loop_records_the_bristles(params) -> None:
     assert np.max(np.abs(run.z)) > 0.5 * spread["F_c"] / LUGRE.sigma0  # it does slide (z near g / sigma0)
     static = sim.simulate(params, sim.SymbolicController("proposed", params=params), t_F=2.0, duration=0.1)
     assert static.z is None
+
+
+@pytest.mark.parametrize(("valve", "truth", "retune"), [
+    ("poly", STRIBECK_50_70, {"F_c": 50.0, "F_s": 70.0}),
+    ("iso", {"p_s": 6e5}, {"p_s": 6e5}),
+])
+def test_retuned_controller_in_the_fast_simulator_matches_reference(params, valve: str, truth: dict,
+                                                                    retune: dict) -> None:
+    """The controller's friction and supply are run-time inputs of the fast simulator (its ``par``): retuned,
+    it runs the arithmetic of ``SymbolicController(tunables=...)`` under CVODES within the tolerance of
+    tests/test_fastsim.py (ideal sensors, 4 s). Measured: 3.7e-7 m (50/70 N), 4.2e-10 m (6 bar). Both
+    retuned together on the ISO valve at 6 bar differ by 1.06e-6 m, for every sub-step count: the retuned
+    loop sticks and slips, and there the two integrators' own errors grow apart (see the package docstring)."""
+    run, fast = accuracy.reference_pair(params, "proposed", valve, sim.SINE, accuracy.DURATION, spread=truth,
+                                        tunables=retune)
+    assert fast.metrics()["sim_failure"] == 0.0
+    dy = np.max(np.abs(fast.y - run.x[:, 3]))
+    assert dy < POSITION_BOUND / accuracy.MARGIN, f"retuned: max |y_fast - y_ref| = {dy:.3g} m"
+
+
+def test_retune_is_the_parameter_file_with_those_values(params) -> None:
+    """A retuned ``par`` equals ``design.tunable.vector`` of a parameter file holding those values (an
+    independent path: the file's dataclasses), and the run is bit for bit the same; knowing a 50/70 N
+    truth's friction cuts the error by more than 10 x (both measured here)."""
+    truth = {**STRIBECK_50_70, "p_s": 6e5}
+    cfg = fast_config(params)
+    fast = fs.FastSim.load(params, cfg)
+    par = fast.retuned(params, truth)
+    other = dataclasses.replace(params, plant=dataclasses.replace(params.plant, F_c=50.0, F_s=70.0),
+                                valve=dataclasses.replace(params.valve, p_s=6e5))
+    np.testing.assert_array_equal(par, tunable.vector(other, "proposed"))
+    p = fs.default_inputs(params, p0=sim.leak_equilibrium(params, "iso", truth), **truth)
+    aware, again, unaware = fast.run(p, None, par), fast.run(p, None, tunable.vector(other, "proposed")), fast.run(p)
+    np.testing.assert_array_equal(aware.rec, again.rec)
+    e_aware, e_unaware = (r.metrics()["max_sigma_after_tF_0.1"] for r in (aware, unaware))
+    assert e_aware < e_unaware / 10.0, f"aware {e_aware:.3g} m, unaware {e_unaware:.3g} m"
+    with pytest.raises(ValueError, match=r"tunables\['p_s'\] = 400000.0 Pa: allowed range is \[500000"):
+        fast.retuned(params, {"p_s": 4e5})
+
+
+def fast_config(params) -> fs.Config:
+    n = int(round(accuracy.DURATION / params.controller.Ts))
+    return fs.Config(kind="proposed", valve="iso", sensors="ideal", n_samples=n, decimation=10)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from design.params import Params
+from design.plant import FRICTION_NAMES
 from harness import fastsim as fs
 
 # Truth-plant spread: relative factors on Table I (uniform), except T in K; V0 is drawn separately
@@ -46,7 +47,10 @@ BASE_SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale")
 # uniform in their ranges; "mixed" (the default): as "static", and with probability LUGRE_FRACTION the
 # dynamic LuGre truth instead (design.plant.lugre_friction, the same F_c >= LUGRE_F_C_MIN, F_s, v_s;
 # sigma0 log-uniform in SIGMA0_RANGE, sigma1 = 2 zeta sqrt(sigma0 M) with zeta uniform in LUGRE_ZETA).
-# The controller's model keeps its own friction ([plant], none by default).
+# With "static" and "mixed" the shop's supply p_s is drawn too (SUPPLY_RANGE, after the friction), and each run's
+# controller is retuned (design.tunable) to what commissioning gives it: the truth's steady friction map with a
+# relative identification error per parameter, uniform in +- ID_ERROR (harness.identify's measured accuracy
+# is within 1-7 %), and the supply as set. With "none" the controller keeps the parameter file's values.
 FRICTION_KINDS = ("none", "static", "mixed")
 F_C_RANGE = (0.0, 80.0)  # N: Coulomb force of the cylinder's seals (a few % of S p_s = 3.2 kN)
 STRIBECK_PROBABILITY = 0.5
@@ -57,6 +61,8 @@ LUGRE_FRACTION = 0.25
 LUGRE_F_C_MIN = 5.0  # N: g(v) >= F_c divides the bristle rate sigma0 |v| / g
 SIGMA0_RANGE = (1e5, 1e6)  # N/m: bristle stiffness, log-uniform (Canudas de Wit et al. 1995 use 1e5)
 LUGRE_ZETA = (0.2, 0.8)  # damping ratio of the bristles with the carriage: sigma1 = 2 zeta sqrt(sigma0 M)
+SUPPLY_RANGE = (5e5, 7e5)  # Pa: a shop's supply pressure (the certificate covers [valve] p_s_min .. p_s)
+ID_ERROR = 0.05  # identification error of each friction parameter the controller is given: U[-5 %, +5 %]
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,7 @@ class RunSpec:
     p_offset: float
     delay: int
     noise_seed: int
+    controller: dict[str, float]  # the run's controller tunables (design.tunable names), {} for the file's
 
 
 def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
@@ -155,7 +162,9 @@ def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
     lugre = bool(rng.uniform() < LUGRE_FRACTION)
     sigma0 = float(10.0 ** rng.uniform(*np.log10(SIGMA0_RANGE)))
     zeta = float(rng.uniform(*LUGRE_ZETA))
-    spread.update(sigma0=0.0, sigma1=0.0)  # the static map
+    p_s = float(rng.uniform(*SUPPLY_RANGE))
+    id_error = {n: float(rng.uniform(1.0 - ID_ERROR, 1.0 + ID_ERROR)) for n in FRICTION_NAMES}
+    spread.update(sigma0=0.0, sigma1=0.0, p_s=float(params.valve.p_s))  # the static map, the fit's supply
     if cfg.friction == "mixed" and lugre:
         F_c_l = max(F_c, LUGRE_F_C_MIN)
         spread.update(F_c=F_c_l, F_s=peak(F_c_l), v_s=v_s, v_w=v_w, sigma0=sigma0,
@@ -164,10 +173,17 @@ def draw(cfg: CampaignConfig, index: int, params) -> RunSpec:
         spread.update(F_c=F_c, F_s=peak(F_c), v_s=v_s, v_w=v_w)
     else:
         spread.update({n: float(getattr(pl, n)) for n in fs.FRICTION_SPREAD_NAMES})
+    controller: dict[str, float] = {}
+    if cfg.friction in ("static", "mixed"):
+        spread["p_s"] = p_s
+        # The steady map (LuGre's too: b_v v + g(v) sign v) as identified; v_w the smooth sign's width.
+        controller = {n: id_error[n] * spread[n] for n in FRICTION_NAMES} | {"p_s": p_s}
+        if spread["F_s"] == spread["F_c"]:  # no Stribeck peak: the identification fits F_s = F_c
+            controller["F_s"] = controller["F_c"]
     spread = {n: spread[n] for n in fs.SPREAD_NAMES}
     return RunSpec(index=index, spread=spread, t_F=t_F, reference=reference, noise_scale=scale,
                    y_noise=scale * sp.y_noise, y_quant=sp.y_quant, p_noise=scale * sp.p_noise, p_offset=p_offset,
-                   delay=delay, noise_seed=noise_seed)
+                   delay=delay, noise_seed=noise_seed, controller=controller)
 
 
 def v0_range(params, S: float) -> tuple[float, float]:
@@ -192,7 +208,10 @@ def bench_sensors(spec: RunSpec, params):
 
 
 def inputs(spec: RunSpec, p0: float, n: int, sensors: str, params) -> tuple[np.ndarray, np.ndarray | None]:
-    """The fast simulator's inputs (parameter vector, noise array or None) for one run."""
+    """The fast simulator's inputs (parameter vector, noise array or None) for one run.
+
+    ``p0`` [Pa]: the initial chamber pressures (the truth valve's leak equilibrium at the run's supply).
+    """
     ref = {"sine": {"ref_amp": 0.04, "ref_offset": 0.0}, "constant": {"ref_amp": 0.0, "ref_offset": 0.04}}
     sv = sensor_values(spec, sensors)
     p = fs.default_inputs(params, t_F=spec.t_F, y_quant=sv["y_quant"], p_offset=sv["p_offset"], delay=sv["delay"],

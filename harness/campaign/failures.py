@@ -12,6 +12,9 @@ from harness.campaign.storage import Rows
 # within 1 mm after t_F, none beyond the stroke, none non-finite, no simulator failure).
 FAIL_MAX_SIGMA = 1e-3  # m
 PASS_FRACTION = 0.99
+# A campaign with seal friction and its retuned controller (friction "static", "mixed"): the accuracy a real
+# cylinder must reach, max |sigma| after t_F + 0.1 s (the paper's settling margin), for PASS_FRACTION of the runs.
+REAL_MAX_SIGMA = 2e-4  # m
 METRIC_COLUMNS = ("sigma_tF", "xs_tF_norm", "max_sigma_after_tF", "max_sigma_after_tF_0.1", "rms_sigma_after_tF",
                   "total_variation_u", "energy_u2", "time_saturated", "time_phi_floor", "p_min", "p_max",
                   "y_absmax", "n_nonfinite")
@@ -69,12 +72,13 @@ def failure_counts(table: Rows) -> dict[str, int]:
     return counts
 
 
-def criteria(table: Rows) -> list[tuple[str, bool, str]]:
-    """Issue 11's acceptance criteria on the rows: (criterion, passed, measured count).
+def criteria(table: Rows, real: bool = False) -> list[tuple[str, bool, str]]:
+    """The campaign's acceptance criteria on the rows: (criterion, passed, measured count).
 
     Within 1 mm counts the runs that did not fail (any category: a simulator failure or a run beyond
     the stroke is not within the bound either); non-finite counts a non-finite controller output or a
-    non-finite plant state at any sample.
+    non-finite plant state at any sample. ``real`` (a campaign with seal friction) adds the
+    :data:`REAL_MAX_SIGMA` criterion after t_F + 0.1 s, counted the same way (a failed run is not within).
     """
     n = len(table)
     counts = failure_counts(table)
@@ -88,4 +92,13 @@ def criteria(table: Rows) -> list[tuple[str, bool, str]]:
         ("0 runs beyond the stroke", counts[FAILURES[1]] == 0, f"{counts[FAILURES[1]]}"),
         ("0 runs non-finite (controller output or plant state)", nonfinite == 0, f"{nonfinite}"),
         ("0 simulator failures", counts[FAILURES[0]] == 0, f"{counts[FAILURES[0]]}"),
-    ]
+    ] + ([_real_criterion(table)] if real else [])
+
+
+def _real_criterion(table: Rows) -> tuple[str, bool, str]:
+    n = len(table)
+    ok = sum(not r["failed"] and math.isfinite(r["max_sigma_after_tF_0.1"])
+             and r["max_sigma_after_tF_0.1"] <= REAL_MAX_SIGMA for r in table)
+    frac = ok / n if n else float("nan")
+    return (f">= {100 * PASS_FRACTION:g} % of the runs within {REAL_MAX_SIGMA * 1e3:g} mm after t_F + 0.1 s "
+            "(seal friction, controller retuned)", frac >= PASS_FRACTION, f"{ok} / {n} = {100.0 * frac:.1f} %")

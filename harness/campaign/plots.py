@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.campaign.draws import CampaignConfig, draw, inputs
+from harness.campaign.draws import CampaignConfig, draw
 from harness.campaign.failures import FAIL_MAX_SIGMA, FAILURES, METRIC_COLUMNS, METRIC_UNITS
-from harness.campaign.run import worker_sim
+from harness.campaign.run import simulate, worker_sim
 from harness.campaign.storage import Rows, column
 
 
@@ -47,7 +47,8 @@ def plot_histograms(table: Rows, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path, params, k: int = 4) -> list[int]:
+def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: dict[str, list[float]], path: Path, params,
+               k: int = 4) -> list[int]:
     """Re-simulate the k runs with the largest max |sigma| after t_F (deterministic) and plot them.
 
     Simulator failures rank last (their metrics are NaN; the summary lists them).
@@ -65,10 +66,10 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: float, path: Path
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     for j, i in enumerate(worst):
         spec = draw(cfg, i, params)
-        p, noise = inputs(spec, p0, sim.config.n_samples, cfg.sensors, params)
-        r = sim.run(p, noise)
+        r = simulate(sim, spec, p0, cfg, params)
         lab = (f"#{i}: t_F={spec.t_F:g}, {spec.reference}, M={spec.spread['M']:.2f}, "
-               f"F_c={spec.spread['F_c']:.0f} N, F_s={spec.spread['F_s']:.0f} N")
+               f"F_c={spec.spread['F_c']:.0f} N, F_s={spec.spread['F_s']:.0f} N, "
+               f"p_s={spec.spread['p_s'] / 1e5:.2f} bar")
         if cfg.sensors == "bench":
             lab += f", noise x{spec.noise_scale:.2f}, offset {spec.p_offset / 1e3:.2f} kPa, delay {spec.delay}"
         axes[0].plot(r.t, r.y * 1e3, color=f"C{j}", label=lab)

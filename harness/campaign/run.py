@@ -11,11 +11,15 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
+from design.plant import FRICTION_NAMES
 from harness import fastsim as fs
 from harness.campaign.draws import (
     DELAY_CHOICES,
     F_C_RANGE,
     F_S_EXCESS,
+    ID_ERROR,
     LUGRE_F_C_MIN,
     LUGRE_FRACTION,
     LUGRE_ZETA,
@@ -24,11 +28,13 @@ from harness.campaign.draws import (
     SIGMA0_RANGE,
     SPREAD_RANGES,
     STRIBECK_PROBABILITY,
+    SUPPLY_RANGE,
     V0_MAX_FACTOR,
     V0_STOP_MARGIN,
     V_S_RANGE,
     V_W_RANGE,
     CampaignConfig,
+    RunSpec,
     draw,
     inputs,
     load_params,
@@ -56,40 +62,56 @@ def warm_worker(lib: str) -> None:
     worker_sim(lib)
 
 
-def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: float, params) -> list[dict]:
+def run_batch(lib: str, cfg_dict: dict, indices: Sequence[int], p0: dict[str, list[float]], params) -> list[dict]:
     """Simulate runs ``indices`` (executed on a worker: arguments are plain data).
 
-    ``params`` (design.params.Params, a frozen dataclass) is the set the library was built from;
-    passing it keeps the draws consistent with the library even if the TOML file changes meanwhile.
+    ``p0``: the truth valve's leak equilibrium [Pa] (``"p0"``) on a grid of supplies [Pa] (``"p_s"``), the
+    initial chamber pressures of a run by linear interpolation at its supply. ``params``
+    (design.params.Params, a frozen dataclass) is the set the library was built from; passing it keeps
+    the draws consistent with the library even if the TOML file changes meanwhile.
     """
     cfg = CampaignConfig(**cfg_dict)
     sim = worker_sim(lib)
     rows = []
     for i in indices:
         spec = draw(cfg, i, params)
-        p, noise = inputs(spec, p0, sim.config.n_samples, cfg.sensors, params)
-        m = sim.run(p, noise).metrics()
+        m = simulate(sim, spec, p0, cfg, params).metrics()
         reason = classify(m, params.domain.y_max)
         row = {"seed": cfg.seed, "index": int(i), "t_F": spec.t_F, "reference": spec.reference,
                **{f"spread_{k}": v for k, v in spec.spread.items()}, **sensor_values(spec, cfg.sensors),
                "noise_seed": spec.noise_seed,
+               **{f"ctl_{k}": float(v) for k, v in controller_values(spec, params).items()},
                **{k: float(m[k]) for k in METRIC_COLUMNS + SIM_FAIL_COLUMNS}, "failed": bool(reason),
                "reason": reason}
         rows.append(row)
     return rows
 
 
+def simulate(sim: fs.FastSim, spec: RunSpec, p0: dict[str, list[float]], cfg: CampaignConfig, params) -> fs.FastRun:
+    """One run of the campaign: its truth, sensors and initial pressures, its controller retuned as drawn."""
+    p0_run = float(np.interp(spec.spread["p_s"], p0["p_s"], p0["p0"]))
+    p, noise = inputs(spec, p0_run, sim.config.n_samples, cfg.sensors, params)
+    return sim.run(p, noise, sim.retuned(params, spec.controller) if spec.controller else None)
+
+
+def controller_values(spec, params) -> dict[str, float]:
+    """The friction and supply a run's controller had (the table's ``ctl_`` columns): its retune or the file's."""
+    pl = params.plant
+    return {**{n: float(getattr(pl, n)) for n in FRICTION_NAMES}, "p_s": float(params.valve.p_s), **spec.controller}
+
+
 def _with_friction_columns(row: dict, cfg: CampaignConfig, params) -> dict:
-    """A stored row with the friction columns new rows have (a campaign stored before them lacks them).
+    """A stored row with the friction, supply and controller columns new rows have (a campaign stored before
+    them lacks them).
 
     Its draws are recomputed (a function of seed and index): with ``friction = "none"`` (the only kind
-    such a campaign resumes as) they are the [plant] friction its truth had.
+    such a campaign resumes as) they are the [plant] friction and the fit's supply its truth had.
     """
-    missing = [k for k in fs.FRICTION_SPREAD_NAMES + fs.LUGRE_SPREAD_NAMES if f"spread_{k}" not in row]
-    if not missing:
-        return row
-    spread = draw(cfg, int(row["index"]), params).spread
-    return {**row, **{f"spread_{k}": spread[k] for k in missing}}
+    spec = draw(cfg, int(row["index"]), params)
+    missing = {f"spread_{k}": spec.spread[k] for k in fs.FRICTION_SPREAD_NAMES + fs.LUGRE_SPREAD_NAMES + ("p_s",)}
+    missing |= {f"ctl_{k}": v for k, v in controller_values(spec, params).items()}
+    missing = {k: v for k, v in missing.items() if k not in row}
+    return {**row, **missing} if missing else row
 
 
 def batches(indices: Sequence[int], size: int) -> list[list[int]]:
@@ -101,7 +123,7 @@ def prepare(cfg: CampaignConfig, out: Path, params=None):
     """Compile (or reuse) the library for ``cfg`` and check/record the campaign configuration.
 
     ``params``: the parameter set (default: design/actuator.toml, loaded now). Returns (library path,
-    initial pressure, params).
+    initial pressures on a supply grid (``run_batch``), params).
     """
     from harness.simulate import leak_equilibrium
 
@@ -116,7 +138,8 @@ def prepare(cfg: CampaignConfig, out: Path, params=None):
             raise ValueError(f"{out}: holds a campaign with config {old}; this one is {asdict(cfg)}: "
                              "use another --out (or delete it)")
     lib = str(fs.compile_library(params, cfg.sim_config(params.controller.Ts)))
-    p0 = leak_equilibrium(params, cfg.valve)
+    grid = sorted({*np.linspace(*SUPPLY_RANGE, 21).tolist(), float(params.valve.p_s)})
+    p0 = {"p_s": grid, "p0": [leak_equilibrium(params, cfg.valve, {"p_s": v}) for v in grid]}
     meta.update({"config": asdict(cfg), "library": lib, "p0": p0, "spread_ranges": SPREAD_RANGES,
                  "V0_range": {"lo": f"S (y_stop + {V0_STOP_MARGIN:g} m)", "hi": f"{V0_MAX_FACTOR:g} V0"},
                  "sensors": {"noise_scale_max": NOISE_SCALE_MAX, "p_offset_range": P_OFFSET_RANGE,
@@ -126,7 +149,9 @@ def prepare(cfg: CampaignConfig, out: Path, params=None):
                               "F_s_minus_F_c": f"U[0, 1] x ({F_S_EXCESS[0]:g} F_c + {F_S_EXCESS[1]:g} N)",
                               "v_s_range": V_S_RANGE, "v_w_range": V_W_RANGE, "lugre_fraction": LUGRE_FRACTION,
                               "lugre_F_c_min": LUGRE_F_C_MIN, "sigma0_range_log_uniform": SIGMA0_RANGE,
-                              "sigma1": f"2 zeta sqrt(sigma0 M), zeta in {list(LUGRE_ZETA)}"},
+                              "sigma1": f"2 zeta sqrt(sigma0 M), zeta in {list(LUGRE_ZETA)}",
+                              "supply_range": SUPPLY_RANGE if cfg.friction != "none" else None,
+                              "controller_identification_error": ID_ERROR if cfg.friction != "none" else None},
                  "controller": controller_settings(params), "fail_max_sigma": FAIL_MAX_SIGMA})
     sources = source_state(params)
     old_sources = meta.setdefault("sources", sources)  # why: the rows belong to the sources of the first execution

@@ -15,6 +15,7 @@ from harness.campaign.draws import (
     DELAY_CHOICES,
     F_C_RANGE,
     F_S_EXCESS,
+    ID_ERROR,
     LUGRE_F_C_MIN,
     LUGRE_FRACTION,
     LUGRE_ZETA,
@@ -24,6 +25,7 @@ from harness.campaign.draws import (
     SIGMA0_RANGE,
     SPREAD_RANGES,
     STRIBECK_PROBABILITY,
+    SUPPLY_RANGE,
     T_F_CHOICES,
     V0_MAX_FACTOR,
     V0_STOP_MARGIN,
@@ -97,8 +99,8 @@ def summary_markdown(table: Rows, cfg: CampaignConfig, last: dict | None = None,
                   f"{list(DELAY_CHOICES)} samples (equally likely); no velocity or acceleration sensor.", ""]
     else:
         lines += ["Ideal sensors: exact p_N, p_P, v, y and dv/dt at the sample (sensor draws unused).", ""]
-    lines += ["Acceptance (issue 11):", ""]
-    for label, passed, measured in criteria(table):
+    lines += ["Acceptance:", ""]
+    for label, passed, measured in criteria(table, real=cfg.friction != "none"):
         lines.append(f"- **{'PASS' if passed else 'FAIL'}**: {label}: measured {measured}")
     ms = column(table, "max_sigma_after_tF").astype(float) * 1e3 if n else np.zeros(0)
     ms = ms[np.isfinite(ms)]
@@ -209,7 +211,10 @@ def _friction_line(cfg: CampaignConfig, params) -> str:
                f"{LUGRE_F_C_MIN:g} N), F_s and v_s, sigma0 log-uniform in [{SIGMA0_RANGE[0]:.0e}, "
                f"{SIGMA0_RANGE[1]:.0e}] N/m, sigma1 = 2 zeta sqrt(sigma0 M) with zeta in [{LUGRE_ZETA[0]:g}, "
                f"{LUGRE_ZETA[1]:g}]." if cfg.friction == "mixed" else "")
-            + f" The controller's model has the [plant] friction (F_c = {pl.F_c:g} N, F_s = {pl.F_s:g} N).")
+            + f" The shop's supply p_s in [{SUPPLY_RANGE[0] / 1e5:g}, {SUPPLY_RANGE[1] / 1e5:g}] bar. Each run's "
+            f"controller is retuned (design.tunable) to the truth's steady friction map with an identification "
+            f"error per parameter uniform in +-{100 * ID_ERROR:g} % (F_s = F_c kept without a Stribeck peak), and "
+            "to the supply as set; the `ctl_` columns of the table hold what it had.")
 
 
 def _friction_rates(table: Rows, failed: np.ndarray) -> list[str]:

@@ -45,7 +45,7 @@ PAPER_EXPERIMENTS = (tuple(Experiment("proposed", v, r, DURATION) for v in ("pol
 
 
 def reference_run(params: Params, kind: str, valve: str, ref, duration: float, sensors=None, *,
-                  spread: dict[str, float] | None = None, friction=None):
+                  spread: dict[str, float] | None = None, friction=None, tunables: dict[str, float] | None = None):
     """One experiment in the reference harness (CVODES; ``harness.simulate.simulate``, t_F = 2 s).
 
     Parameters
@@ -66,6 +66,8 @@ def reference_run(params: Params, kind: str, valve: str, ref, duration: float, s
         Truth-plant spread (``design.plant.truth_rhs``, e.g. the friction F_c, F_s [N], v_s, v_w [m/s]).
     friction : harness.simulate.LuGre, optional
         A LuGre truth in place of the static friction map (its sigma0 [N/m], sigma1 [N s/m]).
+    tunables : dict of str to float, optional
+        The controller retuned (``design.tunable`` names, e.g. its friction and p_s); default the file's.
 
     Returns
     -------
@@ -74,19 +76,22 @@ def reference_run(params: Params, kind: str, valve: str, ref, duration: float, s
     """
     from harness import simulate as sim
 
-    return sim.simulate(params, sim.SymbolicController(kind, params=params), t_F=2.0, duration=duration,
+    ctrl = sim.SymbolicController(kind, params=params, tunables=tunables)
+    return sim.simulate(params, ctrl, t_F=2.0, duration=duration,
                         reference=ref, valve=valve, sensors=sensors or sim.Sensors(), spread=spread,
                         friction=friction)
 
 
 def fast_run(params: Params, kind: str, valve: str, ref, duration: float, sensors=None, *,
-             substeps: int | None = None, spread: dict[str, float] | None = None, friction=None) -> FastRun:
+             substeps: int | None = None, spread: dict[str, float] | None = None, friction=None,
+             tunables: dict[str, float] | None = None) -> FastRun:
     """The same experiment as :func:`reference_run` in the fast simulator (the same sensor noise stream).
 
     Parameters
     ----------
-    params, kind, valve, ref, duration, sensors, spread, friction
-        As :func:`reference_run` (the LuGre sigmas become the runtime inputs sigma0, sigma1).
+    params, kind, valve, ref, duration, sensors, spread, friction, tunables
+        As :func:`reference_run` (the LuGre sigmas become the runtime inputs sigma0, sigma1; the tunables
+        the controller's ``par``).
     substeps : int, optional
         RK4 steps per sample (default: ``Config``'s).
 
@@ -105,14 +110,18 @@ def fast_run(params: Params, kind: str, valve: str, ref, duration: float, sensor
     p = default_inputs(params, t_F=2.0, ref_amp=ref.amp, ref_omega=ref.omega, ref_offset=ref.offset,
                        p0=sim.leak_equilibrium(params, valve, spread), **kw, **(spread or {}),
                        **({} if friction is None else {"sigma0": friction.sigma0, "sigma1": friction.sigma1}))
-    return FastSim.load(params, cfg).run(p, noise)
+    fast = FastSim.load(params, cfg)
+    return fast.run(p, noise, fast.retuned(params, tunables) if tunables else None)
 
 
 def reference_pair(params: Params, kind: str, valve: str, ref, duration: float, sensors=None, *,
-                   substeps: int | None = None, spread: dict[str, float] | None = None, friction=None):
-    """(:func:`reference_run`, :func:`fast_run`) of one experiment, with the same sensors and truth."""
-    return (reference_run(params, kind, valve, ref, duration, sensors, spread=spread, friction=friction),
-            fast_run(params, kind, valve, ref, duration, sensors, substeps=substeps, spread=spread, friction=friction))
+                   substeps: int | None = None, spread: dict[str, float] | None = None, friction=None,
+                   tunables: dict[str, float] | None = None):
+    """(:func:`reference_run`, :func:`fast_run`) of one experiment, with the same sensors, truth and controller."""
+    return (reference_run(params, kind, valve, ref, duration, sensors, spread=spread, friction=friction,
+                          tunables=tunables),
+            fast_run(params, kind, valve, ref, duration, sensors, substeps=substeps, spread=spread, friction=friction,
+                     tunables=tunables))
 
 
 def agreement_window(params: Params, run, fast: FastRun) -> int:

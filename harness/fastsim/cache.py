@@ -55,6 +55,8 @@ class Meta:
     param_names: list[str]
     noise_names: list[str]
     source_hash: str
+    par: list[float] = field(default_factory=list)
+    tunables: list[tuple[str, int]] = field(default_factory=list)
     lib: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -94,7 +96,9 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
         src = Path(tmp, "fastsim_run.c").read_text()
     src = f"/* harness.fastsim {json.dumps(asdict(cfg))} */\n" + (INLINE_MINMAX if inline_minmax else "") + src
     # why the names too: meta.json records them, and a renamed entry leaves the C source as it was
-    names = json.dumps([state_names(cfg.max_delay), rec_names(), c_param_names(cfg), input_names(cfg)])
+    # and the controller's default par: meta.json records it, and the source takes par as an input
+    names = json.dumps([state_names(cfg.max_delay), rec_names(), c_param_names(cfg), input_names(cfg),
+                        [float(v).hex() for v in fns.par]])
     key = hashlib.sha256((src + "\n" + cc + " " + " ".join(flags) + "\n" + names).encode()).hexdigest()[:16]
     out = Path(cache_dir) / key
     lib = out / "fastsim_run.so"
@@ -109,6 +113,7 @@ def compile_library(params: Params, cfg: Config, cache_dir: Path = CACHE_DIR, *,
     os.replace(tmp_lib, lib)
     meta = Meta(config=asdict(cfg), Ts=params.controller.Ts, state_names=list(state_names(cfg.max_delay)),
                 rec_names=list(rec_names()), param_names=list(c_param_names(cfg)), noise_names=list(input_names(cfg)),
-                source_hash=key, lib=str(lib))
+                source_hash=key, par=[float(v) for v in fns.par], tunables=[list(t) for t in fns.tunables],
+                lib=str(lib))
     meta_path.write_text(json.dumps(asdict(meta), indent=1))
     return lib

@@ -21,7 +21,8 @@ from .simfail import SIM_FAIL_ACC_NAMES
 # Truth-plant spread (design.plant.truth_rhs's keys). The seal friction F_c, F_s, v_s, v_w (design.plant.friction_force)
 # comes after the original seven, so that the names and draws of the earlier spread keep their places.
 FRICTION_SPREAD_NAMES = ("F_c", "F_s", "v_s", "v_w")
-TRUTH_SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale", *FRICTION_SPREAD_NAMES)
+# The truth's supply pressure p_s [Pa] (design.plant.truth_rhs scales the valve's supply port by it) comes last.
+TRUTH_SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale", *FRICTION_SPREAD_NAMES, "p_s")
 # LuGre friction (design.plant.lugre_friction): bristle stiffness sigma0 [N/m] and damping sigma1 [N s/m].
 # sigma0 > 0 makes the run's truth the LuGre model (with b_v, F_c, F_s, v_s of the spread; v_w unused) in
 # place of the static map; 0, the default, keeps the static map.
@@ -171,7 +172,7 @@ def default_inputs(params: Params, *, t_F: float = 2.0, ref_amp: float = 0.04, r
         p0 = leak_equilibrium(params, "poly")
     vals = {"M": pl.M, "b_v": pl.b_v, "V0": pl.V0, "S": pl.S, "T": pl.T, "phi_scale": 1.0, "psi_scale": 1.0,
             **{n: getattr(pl, n) for n in FRICTION_SPREAD_NAMES},  # the [plant] friction (F_c = F_s = 0: none)
-            "sigma0": 0.0, "sigma1": 0.0}  # the static map
+            "p_s": params.valve.p_s, "sigma0": 0.0, "sigma1": 0.0}  # the fit's supply; the static map
     vals.update(spread)
     if vals["sigma0"] != 0.0 and not (vals["sigma0"] > 0 and vals["sigma1"] >= 0 and vals["F_c"] > 0
                                       and vals["F_s"] > 0):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from design import tunable
 from design.params import Params
 from harness import metrics as run_metrics
 
@@ -92,6 +93,8 @@ class FastSim:
         self.Ts = float(meta["Ts"])
         self.state_names = tuple(meta["state_names"])
         self.rec_names = tuple(meta["rec_names"])
+        self.par = np.array(meta.get("par", []), dtype=float)  # the controller's par of the parameter file
+        self.tunables = tuple((str(n), int(k)) for n, k in meta.get("tunables", []))
         if (tuple(meta["param_names"]) != c_param_names(self.config)
                 or tuple(meta["noise_names"]) != input_names(self.config)):
             raise ValueError(f"{lib}: built for another input layout; rebuild it")
@@ -115,31 +118,54 @@ class FastSim:
                 raise ValueError(f"{lib}: expected dense inputs/outputs")
             return nrow, ncol
 
-        self._in_shapes = [shape(dll.fastsim_run_sparsity_in(i)) for i in range(2)]
+        self._in_shapes = [shape(dll.fastsim_run_sparsity_in(i)) for i in range(3)]
         self._out_shapes = [shape(dll.fastsim_run_sparsity_out(i)) for i in range(2)]
         sz = [ci() for _ in range(4)]
         dll.fastsim_run_work(*[ctypes.byref(v) for v in sz])
         n_arg, n_res, n_iw, n_w = (int(v.value) for v in sz)
-        self._arg = (ctypes.c_void_p * max(n_arg, 2))()
+        self._arg = (ctypes.c_void_p * max(n_arg, 3))()
         self._res = (ctypes.c_void_p * max(n_res, 2))()
         self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(n_w, 1))
         dll.fastsim_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
         dll.fastsim_run.restype = ctypes.c_int
 
-    def call(self, pc: np.ndarray, Wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Call the generated function on (C parameters, n x nw inputs): (X_final, REC n_rec x m)."""
+    def call(self, pc: np.ndarray, par: np.ndarray, Wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Call the generated function on (C parameters, controller par, n x nw inputs): (X_final, REC n_rec x m)."""
         pc = np.ascontiguousarray(pc, dtype=float)
+        par = np.ascontiguousarray(par, dtype=float)
         Wt = np.ascontiguousarray(Wt, dtype=float)  # row-major n x nw is the column-major nw x n it reads
-        if pc.size != self._in_shapes[0][0] or Wt.shape != self._in_shapes[1][::-1]:
-            raise ValueError(f"inputs {pc.shape}, {Wt.shape}: expected {self._in_shapes}")
+        if (pc.size != self._in_shapes[0][0] or par.size != self._in_shapes[1][0]
+                or Wt.shape != self._in_shapes[2][::-1]):
+            raise ValueError(f"inputs {pc.shape}, {par.shape}, {Wt.shape}: expected {self._in_shapes}")
         Xf = np.zeros(self._out_shapes[0][0])
         REC = np.zeros(self._out_shapes[1][::-1])
-        self._arg[0], self._arg[1] = pc.ctypes.data, Wt.ctypes.data
+        self._arg[0], self._arg[1], self._arg[2] = pc.ctypes.data, par.ctypes.data, Wt.ctypes.data
         self._res[0], self._res[1] = Xf.ctypes.data, REC.ctypes.data
         if self._dll.fastsim_run(self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data, 0):
             raise RuntimeError(f"{self.lib}: fastsim_run returned an error")
         return Xf, REC.T
+
+    def retuned(self, params: Params, tunables: dict[str, float]) -> np.ndarray:
+        """The controller's ``par`` with scalar tunables replaced (``design.tunable.replaced``).
+
+        Parameters
+        ----------
+        params : Params
+            The parameter file the library was built for (the tunables' ranges).
+        tunables : dict of str to float
+            Name -> value in the entry's unit, e.g. ``{"F_c": 50.0, "p_s": 6e5}``.
+
+        Raises
+        ------
+        ValueError
+            A name that is not a scalar tunable, a value outside its range, or ``params`` whose
+            layout is not the library's.
+        """
+        entries = tunable.table(params, self.config.kind)
+        if tuple((t.name, t.size) for t in entries) != self.tunables:
+            raise ValueError(f"{self.lib}: built for another run-time parameter layout than these params")
+        return tunable.replaced(entries, self.par, tunables)
 
     @classmethod
     def load(cls, params: Params, cfg: Config, cache_dir: Path = CACHE_DIR) -> FastSim:
@@ -185,10 +211,11 @@ class FastSim:
             P[f"F_tau_c{j}"], P[f"F_tau_s{j}"] = np.cos(P["F_omega"] * tau), np.sin(P["F_omega"] * tau)
         return np.array([P[k] for k in c_param_names(cfg)]), noise
 
-    def run(self, p: np.ndarray, noise: np.ndarray | None = None) -> FastRun:
-        """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`) and ``noise`` (n_samples x 3,
-        :data:`NOISE_NAMES`; None: zero)."""
+    def run(self, p: np.ndarray, noise: np.ndarray | None = None, par: np.ndarray | None = None) -> FastRun:
+        """Simulate one run with runtime inputs ``p`` (:data:`PARAM_NAMES`), ``noise`` (n_samples x 3,
+        :data:`NOISE_NAMES`; None: zero) and the controller's ``par`` (None: the parameter file's,
+        :attr:`par`; :meth:`retuned` or ``design.tunable.vector`` of other parameters)."""
         pc, Wt = self.inputs(p, noise)
-        Xf, REC = self.call(pc, Wt)
+        Xf, REC = self.call(pc, self.par if par is None else par, Wt)
         return FastRun(rec=REC.T, final=Xf, rec_names=self.rec_names,
                        state_names=self.state_names, Ts=self.Ts, t_F=float(p[PARAM_NAMES.index("t_F")]))

@@ -47,6 +47,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from design import control_law
 from design.params import Params
@@ -267,18 +268,22 @@ def _substep_level(params: Params, cfg: Config, P: dict[str, ca.SX], near: ca.SX
 
 @dataclass
 class Functions:
-    """The symbolic pieces: per-sample ``step``, the whole-run ``run``, and their sizes."""
+    """The symbolic pieces: per-sample ``step``, the whole-run ``run``, their sizes, and the controller's
+    run-time parameters: the default ``par`` (the parameter file's values) and the (name, size) layout."""
 
     step: ca.Function
     run: ca.Function
     n_state: int
     n_rec: int
+    par: np.ndarray
+    tunables: tuple[tuple[str, int], ...]
 
 
 def build(params: Params, cfg: Config) -> Functions:
-    """Build the per-sample Function and the whole-run Function ``run(p, W) -> (X_final, REC)``.
+    """Build the per-sample Function and the whole-run Function ``run(p, par, W) -> (X_final, REC)``.
 
-    ``p``: :func:`c_param_names`; ``W``: len(input_names(cfg)) x n_samples (the sensor noise);
+    ``p``: :func:`c_param_names`; ``par``: the controller's run-time parameters (``design.tunable``, the
+    layout of ``Functions.tunables``); ``W``: len(input_names(cfg)) x n_samples (the sensor noise);
     ``X_final``: :func:`state_names`; ``REC``: :func:`rec_names` x
     (n_samples / decimation), the first sample of each decimation block.
     """
@@ -317,7 +322,10 @@ def build(params: Params, cfg: Config) -> Functions:
 
     meas, line_next = _delay(cfg, P, _sense(params, cfg, P, x, noise, F0, spread, z), line)
     assert meas.numel() == nm
-    u, c_next, diag = ctrl.step(c, meas, ref)
+    # The controller's run-time parameters (design.tunable) are an input, as in the C library: a run retunes
+    # the friction, supply or gains of its controller without a new library.
+    par = ca.SX.sym("par", ctrl.par.size)
+    u, c_next, diag = ctrl.step_p(c, meas, ref, par)
     # The first RK4 stage is evaluated here: with ideal sensors it shares dv/dt with the measurement.
     k1 = truth_rhs(params, x, u, F0, cfg.valve, spread=spread)
     near = _near_stop(params, x)  # why also without the switch: the stability check includes the stop
@@ -333,9 +341,9 @@ def build(params: Params, cfg: Config) -> Functions:
     rest_next = ca.vertcat(c_next, line_next, k + 1, *phasors_next, *[acc[n] for n in ACC_NAMES])
     rec = ca.vertcat(t, x, u, meas, ref, diag, z)
     # Everything but the plant integration is one SX function (cse: one evaluation of shared terms).
-    pre = ca.Function("fastsim_pre", [X, p, w], [u, k1, level, rest_next, rec], {"cse": True})
+    pre = ca.Function("fastsim_pre", [X, p, par, w], [u, k1, level, rest_next, rec], {"cse": True})
     # The same without the record: a block keeps only its first sample's, so the others skip computing it.
-    pre_norec = ca.Function("fastsim_pre_norec", [X, p, w], [u, k1, level, rest_next], {"cse": True})
+    pre_norec = ca.Function("fastsim_pre_norec", [X, p, par, w], [u, k1, level, rest_next], {"cse": True})
 
     # The plant step: the sub-step count of the sample's level (more near a stop, or with steep friction).
     # A CasADi switch (not if_else on SX, which evaluates every branch) so that a sample pays for its own only.
@@ -344,29 +352,31 @@ def build(params: Params, cfg: Config) -> Functions:
                    + [_lugre_integrator(params, cfg, n, cpn) for n in substep_levels(cfg)])
     integrate = ca.Function.conditional("fastsim_integrate", integrators[:-1], integrators[-1])
     Xm, pmx, wm = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw)
+    parm = ca.MX.sym("par", par.numel())
     phasor = [Xm[names.index(n)] for n in ("sin_F", "cos_F")]
 
     def advance(u_m: ca.MX, k1_m: ca.MX, level_m: ca.MX, rest: ca.MX) -> ca.MX:
         x_next, z_next = integrate(level_m, Xm[0:4], Xm[iz], k1_m, u_m, *phasor, pmx)
         return ca.vertcat(x_next, rest, z_next)  # z last (state_names)
 
-    u_m, k1_m, level_m, rest_m, rec_m = pre(Xm, pmx, wm)
-    step = ca.Function("fastsim_step", [Xm, pmx, wm], [advance(u_m, k1_m, level_m, rest_m), rec_m],
-                       ["X", "p", "w"], ["X_next", "rec"])
-    u_n, k1_n, level_n, rest_n = pre_norec(Xm, pmx, wm)
-    step_norec = ca.Function("fastsim_step_norec", [Xm, pmx, wm], [advance(u_n, k1_n, level_n, rest_n)],
-                             ["X", "p", "w"], ["X_next"])
+    u_m, k1_m, level_m, rest_m, rec_m = pre(Xm, pmx, parm, wm)
+    step = ca.Function("fastsim_step", [Xm, pmx, parm, wm], [advance(u_m, k1_m, level_m, rest_m), rec_m],
+                       ["X", "p", "par", "w"], ["X_next", "rec"])
+    u_n, k1_n, level_n, rest_n = pre_norec(Xm, pmx, parm, wm)
+    step_norec = ca.Function("fastsim_step_norec", [Xm, pmx, parm, wm], [advance(u_n, k1_n, level_n, rest_n)],
+                             ["X", "p", "par", "w"], ["X_next"])
 
     # Decimation block: D samples, keep the final state and the first sample's record.
     D = cfg.decimation
     Xb, pb, wb = ca.MX.sym("X", nx), ca.MX.sym("p", p.numel()), ca.MX.sym("w", nw, D)
-    X1, rec0 = step(Xb, pb, wb[:, 0])
+    parb = ca.MX.sym("par", par.numel())
+    X1, rec0 = step(Xb, pb, parb, wb[:, 0])
     if D > 1:
-        Xs = step_norec.mapaccum("fastsim_block_map", D - 1)(X1, pb, wb[:, 1:])
+        Xs = step_norec.mapaccum("fastsim_block_map", D - 1)(X1, pb, parb, wb[:, 1:])
         X_end = Xs[:, D - 2]
     else:
         X_end = X1
-    block = ca.Function("fastsim_block", [Xb, pb, wb], [X_end, rec0])
+    block = ca.Function("fastsim_block", [Xb, pb, parb, wb], [X_end, rec0])
     outer = block.mapaccum("fastsim_outer", cfg.n_samples // D)
 
     # The final state (after the last sample) is checked as well; no step is taken from it.
@@ -380,6 +390,7 @@ def build(params: Params, cfg: Config) -> Functions:
 
     # Whole run: first measurement -> controller init -> chained samples -> final check.
     pm = ca.MX.sym("p", p.numel())
+    parr = ca.MX.sym("par", par.numel())
     W = ca.MX.sym("W", nw, cfg.n_samples)
     x0s, w0 = ca.SX.sym("x0", 4), ca.SX.sym("w0", nw)
     m0 = _sense(params, cfg, P, x0s, w0, ca.SX(0), spread)  # the sensor sample at k = 0 (any delay reads it)
@@ -390,10 +401,12 @@ def build(params: Params, cfg: Config) -> Functions:
     meas0, line0 = first(x0, pm, W[:, 0])
     a0, om0 = pm[cpn.index("ref_amp")], pm[cpn.index("ref_omega")]
     ref0 = ca.vertcat(pm[cpn.index("ref_offset")], a0 * om0, 0, -a0 * om0**3)  # the reference at t = 0
-    c0 = ctrl.init(pm[cpn.index("t_F")], meas0, ref0)[0]
+    c0 = ctrl.init_p(pm[cpn.index("t_F")], meas0, ref0, parr)[0]
     acc0 = {**metrics.initial(), **SIM_FAIL_ACC0}
     X0 = ca.vertcat(x0, c0, line0, 0, 0, 1, 0, 1, *[acc0[n] for n in ACC_NAMES], 0)  # bristles at rest
-    Xall, REC = outer(X0, pm, W)
-    run = ca.Function("fastsim_run", [pm, W], [finish(Xall[:, -1], pm), REC], ["p", "W"], ["X_final", "rec"])
-    return Functions(step=step, run=run, n_state=nx, n_rec=int(rec.numel()))
+    Xall, REC = outer(X0, pm, parr, W)
+    run = ca.Function("fastsim_run", [pm, parr, W], [finish(Xall[:, -1], pm), REC], ["p", "par", "W"],
+                      ["X_final", "rec"])
+    return Functions(step=step, run=run, n_state=nx, n_rec=int(rec.numel()), par=np.array(ctrl.par, dtype=float),
+                     tunables=tuple((t.name, t.size) for t in ctrl.tunables))
 
