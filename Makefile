@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv codegen test lint verify fit identify tune report report-c bench campaign fuzz fmu float target pil misra publish \
+.PHONY: venv codegen test lint verify fit identify tune realism report report-c bench campaign fuzz fmu float target pil misra publish \
 	clean
 
 venv: $(STAMP)
@@ -46,9 +46,15 @@ identify: venv
 	$(PYTHON) -m harness.identify simulate-log --reference report/identify/reference.csv --out report/identify/log.csv
 	$(PYTHON) -m harness.identify friction report/identify/log.csv --plot report/identify/friction.png
 
-## tune: choose Q (w), k1, k2, rho and the ESO's q_w by closed-loop runs; writes report/tune/ (add --write by hand)
+## tune: differential evolution of Q (w), k1, k2 and the ESO's q_w over the realism suite on the compiled closed loop
+## (~4 min on 2 cores); writes report/tune/ (add --write by hand)
 tune: venv
 	$(PYTHON) -m harness.tune --out report/tune
+
+## realism: the realism suite (friction, supply, valve gain, mass, offsets, noise and delay) for both controllers
+## on the fast simulator, into report/realism/
+realism: venv
+	$(PYTHON) -m harness.realism --out report/realism
 
 ## report: the paper's experiments on bench and ideal sensors (figures, metrics, gain study) and the bench-sensor
 ## acceptance targets, symbolic controller, into report/experiments/; report-c runs the compiled one into report/c
@@ -99,7 +105,7 @@ misra: venv
 	$(PYTHON) -m codegen.misra --out report/misra/misra_report.md
 
 ## publish: publishes into docs/: regenerates every committed report there (codegen.publish.PUBLISHED: tune.md,
-## metrics_{bench,ideal}.{md,csv}, gains.md, acceptance.md, campaign_summary.md, misra_report.md, pil_report.md,
+## realism.md, metrics_{bench,ideal}.{md,csv}, gains.md, acceptance.md, campaign_summary.md, misra_report.md, pil_report.md,
 ## target_report.md, bench_controller.txt, bench_sim.txt, codegen_report.md/.html, figures/*.png), each stamped
 ## with the inputs it was made from; tests/test_docs_current.py checks the stamps. Slow (every study, in full).
 ## Order: pil before target and the benches before codegen_report, which include their figures.
@@ -108,6 +114,7 @@ publish: codegen
 	cp design/actuator.toml build/publish/actuator.toml
 	$(PYTHON) -m harness.design_cli --params build/publish/actuator.toml fit --plot docs/figures/valve_fit.png
 	$(PYTHON) -m harness.tune --out docs
+	$(PYTHON) -m harness.realism --out docs
 	$(PYTHON) -m harness.experiments --out docs --sensors bench
 	$(PYTHON) -m harness.experiments --out docs --sensors ideal
 	$(PYTHON) -m harness.experiments --out docs --acceptance --duration 10

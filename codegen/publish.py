@@ -43,6 +43,7 @@ HINT = "run `make publish`"
 # Every file in docs/ that some target makes -> the command of `make publish` that writes it.
 PUBLISHED: dict[str, str] = {
     "tune.md": "python -m harness.tune --out docs",
+    "realism.md": "python -m harness.realism --out docs",
     "metrics_bench.md": "python -m harness.experiments --out docs --sensors bench",
     "metrics_bench.csv": "python -m harness.experiments --out docs --sensors bench",
     "metrics_ideal.md": "python -m harness.experiments --out docs --sensors ideal",
@@ -60,7 +61,7 @@ PUBLISHED: dict[str, str] = {
 }
 # Each figure in docs/ -> the published Markdown that embeds it (and whose stamp stands for it).
 FIGURES: dict[str, str] = {
-    "figures/tune_tradeoff.png": "tune.md",
+    "figures/tune.png": "tune.md",
     "figures/fig_sine_bench.png": "metrics_bench.md",
     "figures/fig_constant_bench.png": "metrics_bench.md",
     "figures/fig_sine_ideal.png": "metrics_ideal.md",

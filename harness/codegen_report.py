@@ -131,8 +131,10 @@ def render(params: Params, with_sil: bool = True) -> str:
         out.append("")
     for name, what in (("metrics_bench.md", "paper experiments, bench sensors: metrics"),
                        ("metrics_ideal.md", "paper experiments, ideal sensors: metrics"),
-                       ("acceptance.md", "bench-sensor targets (issue 11)"), ("gains.md", "observer gain study"),
-                       ("tune.md", "design sweep (make tune)"), ("target_report.md", "Cortex-M4F size and stack"),
+                       ("acceptance.md", "bench-sensor targets"), ("gains.md", "observer gain study"),
+                       ("tune.md", "design tune over the realism suite (make tune)"),
+                       ("realism.md", "realism suite (make realism)"),
+                       ("target_report.md", "Cortex-M4F size and stack"),
                        ("pil_report.md", "processor-in-the-loop on an emulated Cortex-M4F"),
                        ("misra_report.md", "MISRA C check"), ("campaign_summary.md", "Monte-Carlo campaign")):
         if (DOCS / name).exists():

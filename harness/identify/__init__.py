@@ -1,6 +1,6 @@
 """Identification of the seal friction on the bench: ``python -m harness.identify`` (``make identify``).
 
-Three commands:
+Four commands:
 
 * ``reference --out REF.csv [--duration S]``: the excitation to run on the bench with the default
   controller and F_ext = 0 (:mod:`.excitation`);
@@ -8,8 +8,12 @@ Three commands:
   ``[plant]`` (design.plant.friction_force) and the pressure sensors' force bias from the bench's log
   (:mod:`.fit`), print them as TOML, write them into the parameter file (:mod:`.paramfile`) and draw the
   friction-velocity map (:mod:`.plot`);
-* ``simulate-log --out LOG.csv [--F_c N ...]``: the log of the simulated bench with a known truth
-  friction, for users without a bench and for the tests (:mod:`.simlog`).
+* ``simulate-log --out LOG.csv [--F_c N ...] [--sigma0 N/m [--sigma1 N s/m]]``: the log of the simulated
+  bench with a known truth friction (static map, or LuGre with ``--sigma0``), for users without a bench and
+  for the tests (:mod:`.simlog`);
+* ``acceptance [--out DIR] [--workers N] [--seeds N]``: what the identified block buys in closed loop on the
+  simulated bench (static and LuGre truths, twice the sensor noise; the retuned controller against the
+  unaware one and the exact truth) and the parameters' errors, as ``acceptance.md`` (:mod:`.acceptance`).
 
 Excitation
 ----------

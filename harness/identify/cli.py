@@ -1,4 +1,4 @@
-"""Command line: ``python -m harness.identify {reference,friction,simulate-log}``."""
+"""Command line: ``python -m harness.identify {reference,friction,simulate-log,acceptance}``."""
 
 from __future__ import annotations
 
@@ -6,11 +6,16 @@ import argparse
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from codegen.cli import Parser, existing_file, float_in, int_in, output_path, positive_float
+from codegen.cli import Parser, existing_file, float_in, int_at_least, int_in, output_dir, output_path, positive_float
+from codegen.publish import inputs_digest, report_dir
 from design import params as params_mod
 from design.plant import FRICTION_NAMES
-from harness.identify import excitation, fit, logfile, paramfile, plot, simlog
+from harness.identify import acceptance, excitation, fit, logfile, paramfile, plot, simlog
+
+if TYPE_CHECKING:
+    from harness.simulate import LuGre
 
 PROG = "python -m harness.identify"
 DEFAULT_PLOT = Path("report/identify/friction.png")
@@ -62,6 +67,19 @@ def _parser() -> argparse.ArgumentParser:
                    help="pressure offset [Pa] (p_P +, p_N -); default: [sensors] p_offset")
     s.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0, help="seed of the sensor noise")
     s.add_argument("--valve", choices=("poly", "iso"), default="poly", help="truth valve")
+    s.add_argument("--sigma0", type=float_in(0.0, 1e9, "N/m", lo_open=True), default=None,
+                   help="LuGre truth: bristle stiffness [N/m], in (0, 1e9]; default: the static map")
+    s.add_argument("--sigma1", type=float_in(0.0, 1e7, "N s/m"), default=None,
+                   help="LuGre truth: bristle damping [N s/m], in [0, 1e7]; default 2 x "
+                        f"{simlog.DAMPING_RATIO:g} sqrt(sigma0 M) (damping ratio {simlog.DAMPING_RATIO:g})")
+
+    a = sub.add_parser("acceptance", help="the closed-loop acceptance table of the identification (simulated bench)")
+    a.add_argument("--out", type=output_dir, default=report_dir("identify"),
+                   help="output folder for acceptance.md; default report/identify")
+    a.add_argument("--workers", type=int_at_least(1), default=2, help="worker processes; default 2")
+    a.add_argument("--seeds", type=int_in(1, 100), default=1,
+                   help="sensor-noise seeds of the closed-loop runs (each row's figure is the worst); default 1")
+    params_option(a)
     return p
 
 
@@ -97,12 +115,22 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.cmd == "simulate-log":
         truth = {n: getattr(args, n) for n in FRICTION_NAMES if getattr(args, n) is not None}
+        lugre = _lugre(args, params)
         ref = excitation.read_reference(args.reference) if args.reference is not None else None
         log = simlog.simulate_log(params, truth, reference=ref, duration=args.duration,
                                   noise_scale=args.noise_scale, p_offset=args.p_offset, seed=args.seed,
-                                  valve=args.valve, progress=sys.stderr.isatty())
+                                  valve=args.valve, lugre=lugre, progress=sys.stderr.isatty())
         n = logfile.write_log(args.out, log)
-        print(f"wrote {n} samples to {args.out} (truth " + ", ".join(f"{k} = {v:g}" for k, v in truth.items()) + ")")
+        dynamic = "" if lugre is None else f", LuGre sigma0 = {lugre.sigma0:g} N/m, sigma1 = {lugre.sigma1:.4g} N s/m"
+        print(f"wrote {n} samples to {args.out} (truth " + ", ".join(f"{k} = {v:g}" for k, v in truth.items())
+              + dynamic + ")")
+        return 0
+    if args.cmd == "acceptance":
+        res = acceptance.measure(params, seeds=args.seeds, workers=args.workers,
+                                 report=lambda line: print(line, flush=True))
+        path, text = acceptance.write(params, res, args.out, inputs_digest(args.params))
+        print(text, end="")
+        print(f"wrote {path} ({res.wall_time:.0f} s wall time, {args.workers} workers)")
         return 0
     log = logfile.read_log(args.log)
     result = fit.identify(log, params, window=args.window)
@@ -113,3 +141,15 @@ def _run(args: argparse.Namespace) -> int:
         written = paramfile.write_params(args.params, result)
         print(f"# wrote {', '.join(written)} into [plant] of {args.params}")
     return 0
+
+
+def _lugre(args: argparse.Namespace, params: params_mod.Params) -> LuGre | None:
+    """The LuGre truth of ``simulate-log``'s --sigma0/--sigma1, or None for the static map."""
+    if args.sigma0 is None:
+        if args.sigma1 is not None:
+            raise ValueError(f"--sigma1 = {args.sigma1:g} N s/m: needs --sigma0 (the LuGre truth's stiffness)")
+        return None
+    from harness.simulate import LuGre  # here: the CVODES harness loads only where a run needs it
+
+    sigma1 = simlog.bristle_damping(args.sigma0, params.plant.M) if args.sigma1 is None else args.sigma1
+    return LuGre(sigma0=args.sigma0, sigma1=sigma1)
