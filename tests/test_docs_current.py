@@ -102,7 +102,7 @@ def test_stale_lists_every_problem(tmp_path: Path) -> None:
     stale = publish.stale(docs, D1)
     assert "tune.md: no stamp" in stale and "gains.md: missing" in stale
     assert any(s.startswith("notes.md: made by no target") for s in stale)
-    assert any(s.startswith("figures/tune_tradeoff.png: not embedded in tune.md") for s in stale)
+    assert any(s.startswith("figures/tune.png: not embedded in tune.md") for s in stale)
     assert len(stale) == 4, stale
 
 

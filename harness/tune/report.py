@@ -49,7 +49,8 @@ def markdown(res: Result, params: Params) -> str:
               "| scenario | bound [um] | the file [um] (TV) | choice [um] (TV) |", "|---|---|---|---|"]
     for i, sc in enumerate(realism.SUITE):
         lines.append(f"| {sc.name} | {sc.bound * 1e6:g} | {_cell(s, i)} | {_cell(c, i)} |")
-    lines += ["", f"{res.n_evaluations} candidates in {len(res.history)} generations, {res.runtime:.0f} s wall "
+    lines += ["", f"![best J per generation and each scenario's error / bound]({FIGURE})", "",
+              f"{res.n_evaluations} candidates in {len(res.history)} generations, {res.runtime:.0f} s wall "
               f"(compilation included). The choice is printed; `--write` puts it into the parameter file, and "
               "`make codegen` then regenerates the library.", ""]
     return "\n".join(lines)
