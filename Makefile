@@ -105,7 +105,7 @@ misra: venv
 	$(PYTHON) -m codegen.misra --out report/misra/misra_report.md
 
 ## publish: publishes into docs/: regenerates every committed report there (codegen.publish.PUBLISHED: tune.md,
-## realism.md, metrics_{bench,ideal}.{md,csv}, gains.md, acceptance.md, campaign_summary.md, misra_report.md, pil_report.md,
+## realism.md, identify_acceptance.md, metrics_{bench,ideal}.{md,csv}, gains.md, acceptance.md, campaign_summary.md, misra_report.md, pil_report.md,
 ## target_report.md, bench_controller.txt, bench_sim.txt, codegen_report.md/.html, figures/*.png), each stamped
 ## with the inputs it was made from; tests/test_docs_current.py checks the stamps. Slow (every study, in full).
 ## Order: pil before target and the benches before codegen_report, which include their figures.
@@ -115,6 +115,7 @@ publish: codegen
 	$(PYTHON) -m harness.design_cli --params build/publish/actuator.toml fit --plot docs/figures/valve_fit.png
 	$(PYTHON) -m harness.tune --out docs
 	$(PYTHON) -m harness.realism --out docs
+	$(PYTHON) -m harness.identify acceptance --out docs
 	$(PYTHON) -m harness.experiments --out docs --sensors bench
 	$(PYTHON) -m harness.experiments --out docs --sensors ideal
 	$(PYTHON) -m harness.experiments --out docs --acceptance --duration 10

@@ -44,6 +44,7 @@ HINT = "run `make publish`"
 PUBLISHED: dict[str, str] = {
     "tune.md": "python -m harness.tune --out docs",
     "realism.md": "python -m harness.realism --out docs",
+    "identify_acceptance.md": "python -m harness.identify acceptance --out docs",
     "metrics_bench.md": "python -m harness.experiments --out docs --sensors bench",
     "metrics_bench.csv": "python -m harness.experiments --out docs --sensors bench",
     "metrics_ideal.md": "python -m harness.experiments --out docs --sensors ideal",

@@ -4,7 +4,7 @@
 [--duration 20] [--profile NAME] [--acceptance]``
 writes figures like the paper's Figs. 3 and 4 (tracking for several t_F, control inputs,
 chamber pressures; both controllers on the same sensors) and ``metrics.md`` / ``metrics.csv``.
-``--acceptance`` instead runs the targets of issue 11 (bench sensors, ideal sensors, F_ext = 0,
+``--acceptance`` instead runs the bench-sensor acceptance targets (bench sensors, ideal sensors, F_ext = 0,
 [18] on the same sensors, the ISO valve, one sample of delay, the estimators side by side) and
 writes ``acceptance.md``. Runs are spread over two processes.
 """
@@ -246,7 +246,7 @@ def paper_cases(sensors: str) -> list[Case]:
 
 @dataclass(frozen=True)
 class Target:
-    """One acceptance target of issue 11: what is measured over which cases, and the bound."""
+    """One acceptance target: what is measured over which cases, and the bound."""
 
     name: str
     cases: tuple[Case, ...]
@@ -256,7 +256,7 @@ class Target:
 
 
 def targets() -> list[Target]:
-    """The "done when" list of issue 11 as runs."""
+    """The bench-sensor acceptance targets as runs."""
     props = [Case("proposed", r, tf) for r in REFERENCES for tf in T_FS]
     return [
         Target("bench sensors, matched plant: max abs(sigma) after t_F + 0.1 s", tuple(props),
@@ -282,14 +282,14 @@ def estimator_cases() -> list[Case]:
 
 def acceptance(params: Params, out: Path, duration: float, backend: str = "symbolic", workers: int = 2,
                digest: str | None = None) -> str:
-    """Run the issue-11 targets and the estimator comparison; write ``acceptance.md`` (stamped with ``digest``)."""
+    """Run the acceptance targets and the estimator comparison; write ``acceptance.md`` (stamped with ``digest``)."""
     tg = targets()
     cases = list(dict.fromkeys([c for t in tg for c in t.cases] + estimator_cases()))
     runs = run_cases(params, cases, duration, backend, workers)
     Ts = params.controller.Ts
     m = {c: metrics(r, Ts) for c, r in runs.items()}
     stroke = params.domain.y_max
-    lines = ["# Bench-sensor targets (issue 11)\n",
+    lines = ["# Bench-sensor targets\n",
              f"{backend} controller, {duration:g} s runs, F_ext = 500 sin(0.5 t) N unless stated, sine and constant "
              f"references, t_F = 1, 2, 3 s (6 runs per row). Bench sensors: y quantised to "
              f"{params.sensors.y_quant * 1e6:g} um with {params.sensors.y_noise * 1e6:g} um rms noise, pressures with "
@@ -340,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=positive_float("s"), default=20.0, help="length of each run [s]")
     ap.add_argument("--params", type=existing_file, default=params_mod.DEFAULT_PATH)
     ap.add_argument("--profile", default=None, help="parameter profile, e.g. paper (see [profile.*] in the file)")
-    ap.add_argument("--acceptance", action="store_true", help="run the issue-11 targets instead of the figures")
+    ap.add_argument("--acceptance", action="store_true", help="run the acceptance targets instead of the figures")
     ap.add_argument("--workers", type=int_at_least(1), default=2, help="processes running cases")
     args = ap.parse_args(argv)
     try:

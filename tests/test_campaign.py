@@ -292,6 +292,27 @@ def test_friction_draw_ranges() -> None:
             assert a.spread == b.spread
 
 
+def test_supply_and_controller_retune_draws() -> None:
+    """With friction the truth's supply is uniform in [5, 7] bar and each run's controller gets that supply and
+    the truth's friction with a relative error within +-5 % per parameter (F_s = F_c kept without a Stribeck
+    peak); without friction, the fit's supply and no retune. The earlier draws are unchanged (previous test)."""
+    params = campaign.load_params()
+    specs = [campaign.draw(CFG, i, params) for i in range(500)]
+    p_s = np.array([s.spread["p_s"] for s in specs])
+    assert p_s.min() >= 5e5 and p_s.max() <= 7e5 and p_s.min() < 5.1e5 and p_s.max() > 6.9e5
+    for s in specs:
+        c = s.controller
+        assert c["p_s"] == s.spread["p_s"]
+        for k in ("b_v", "F_c", "F_s", "v_s", "v_w"):
+            assert abs(c[k] - s.spread[k]) <= 0.05 * abs(s.spread[k]) + 1e-15, (s.index, k)
+        if s.spread["F_s"] == s.spread["F_c"]:
+            assert c["F_s"] == c["F_c"]
+    errors = np.array([s.controller["F_c"] / s.spread["F_c"] - 1.0 for s in specs if s.spread["F_c"] > 1.0])
+    assert errors.min() < -0.045 and errors.max() > 0.045  # the whole +-5 % band is drawn
+    none = campaign.draw(dataclasses.replace(CFG, friction="none"), 3, params)
+    assert none.controller == {} and none.spread["p_s"] == params.valve.p_s
+
+
 def test_campaign_with_friction_draws_runs_without_simulator_failures(tmp_path) -> None:
     """20 runs of friction truths (the default mix: static map and LuGre): no simulator failure, finite
     figures, the friction in every row and in the summary's failure listing and tables."""

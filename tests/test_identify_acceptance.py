@@ -53,7 +53,7 @@ def test_retuned_controller_beats_the_unaware_one(short: acceptance.Results, pro
 def test_the_table(short: acceptance.Results, params: params_mod.Params, tmp_path: Path) -> None:
     digest = inputs_digest()
     path, text = acceptance.write(params, short, tmp_path, digest)
-    assert path == tmp_path / "acceptance.md" and recorded(path) == digest
+    assert path == tmp_path / "identify_acceptance.md" and recorded(path) == digest
     rows = [ln for ln in text.splitlines() if ln.startswith("| 1 |")]
     assert len(rows) == 3
     assert rows[0].rstrip(" |").endswith(("PASS", "**FAIL**"))  # the identified row is judged ...

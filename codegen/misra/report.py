@@ -78,9 +78,8 @@ GENERATED_NOTES: dict[str, str] = {
             "`casadi_sign`: `x<0 ? -1 : x>0 ? 1 : x` mixes int constants with a real.",
     "10.3": "A comparison or logical result (essentially Boolean) stored in a `casadi_real` local and used "
             "later as a condition or a 0/1 factor: `a004=(a004<=a005);`, `a007=(a004?a007:0);`. The kernels keep "
-            "their intermediates in locals now; before issue 13 they went to the work array `w[..]`, where the "
-            "addon did not report them. The values are exactly 0 or 1 (tests/test_capi.py: the C equals the "
-            "CasADi VM to the last bit).",
+            "their intermediates in locals, where the addon sees them. The values are exactly 0 or 1 "
+            "(tests/test_capi.py: the C equals the CasADi VM to the last bit).",
     "11.9": "`0` as the null pointer constant where the kernel tests its argument/result pointers: "
             "`w[0]=arg[1]? arg[1][0] : 0;`, `if (res[0]!=0) res[0][0]=w[1];` (CasADi allows NULL to skip an "
             "input or output; the wrapper always passes all of them).",

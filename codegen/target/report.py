@@ -85,7 +85,7 @@ def comparison(results: list[Result]) -> list[str]:
 def _accuracy_lines(acc: object | None) -> list[str]:
     """The closed-loop section: ``acc.lines()`` when a harness-layer caller gives it, else a pointer."""
     if acc is None:
-        # codegen may not import the harness (issue 14): the closed loop is `make float`'s.
+        # codegen may not import the harness: the closed loop is `make float`'s.
         return ["## Single precision in closed loop", "",
                 "Float against double in closed loop: `make float` (`python -m harness.precision`, the harness "
                 "layer, which codegen does not import).", ""]
@@ -168,7 +168,7 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              "every static kernel function GCC did not inline) from the .su file, library callees (libgcc, newlib: "
              "no .su files) from their prologues in the linked image. The step's worst case covers both of its "
              "paths (verdict + plan, verdict + full): the call graph holds both.", "",
-             "## Before and after (issue 13)", "",
+             "## This API against the previous one", "",
              f"Before: the previous API (`double x[NX]` plus the CasADi work area in the state, one kernel per "
              f"step), from the committed docs/target_report.md of {BEFORE_REF}, same toolchain and flags. After: "
              "this API (named state fields, parameters in a caller-owned struct, split step kernels, kernel "

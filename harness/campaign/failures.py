@@ -1,5 +1,5 @@
 """What a run's metrics are and when a run fails: the metric columns, the failure categories and
-issue 11's acceptance criteria over a table."""
+the acceptance criteria over a table."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 from harness import fastsim as fs
 from harness.campaign.storage import Rows
 
-# Failure: max |sigma| after t_F above this: issue 11's bench criterion (>= PASS_FRACTION of the runs
+# Failure: max |sigma| after t_F above this: the bench criterion (>= PASS_FRACTION of the runs
 # within 1 mm after t_F, none beyond the stroke, none non-finite, no simulator failure).
 FAIL_MAX_SIGMA = 1e-3  # m
 PASS_FRACTION = 0.99

@@ -13,7 +13,7 @@ Four commands:
   for the tests (:mod:`.simlog`);
 * ``acceptance [--out DIR] [--workers N] [--seeds N]``: what the identified block buys in closed loop on the
   simulated bench (static and LuGre truths, twice the sensor noise; the retuned controller against the
-  unaware one and the exact truth) and the parameters' errors, as ``acceptance.md`` (:mod:`.acceptance`).
+  unaware one and the exact truth) and the parameters' errors, as ``identify_acceptance.md`` (:mod:`.acceptance`).
 
 Excitation
 ----------

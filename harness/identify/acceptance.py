@@ -59,6 +59,8 @@ from harness.identify.simlog import TRUTH, bristle_damping, simulate_log
 if TYPE_CHECKING:
     from harness.simulate import LuGre
 
+REPORT = "identify_acceptance.md"  # its name in docs/, beside the paper targets' acceptance.md
+
 DURATION = 10.0  # s     length of each closed-loop run
 T_FS = (1.0, 2.0, 3.0)  # s     predefined convergence times
 REFERENCE_NAMES = ("sine", "constant")  # the paper's references (harness.simulate.SINE, CONSTANT)
@@ -625,7 +627,7 @@ def render(params: Params, res: Results) -> str:
 
 
 def write(params: Params, res: Results, out: Path, digest: str | None = None) -> tuple[Path, str]:
-    """Write ``acceptance.md`` into ``out``, stamped with the inputs' digest.
+    """Write :data:`REPORT` into ``out``, stamped with the inputs' digest.
 
     Parameters
     ----------
@@ -648,5 +650,5 @@ def write(params: Params, res: Results, out: Path, digest: str | None = None) ->
     from codegen.publish import write_stamped
 
     text = render(params, res)
-    path = write_stamped(Path(out) / "acceptance.md", text, digest)
+    path = write_stamped(Path(out) / REPORT, text, digest)
     return path, text

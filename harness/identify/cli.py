@@ -75,7 +75,7 @@ def _parser() -> argparse.ArgumentParser:
 
     a = sub.add_parser("acceptance", help="the closed-loop acceptance table of the identification (simulated bench)")
     a.add_argument("--out", type=output_dir, default=report_dir("identify"),
-                   help="output folder for acceptance.md; default report/identify")
+                   help="output folder for identify_acceptance.md; default report/identify")
     a.add_argument("--workers", type=int_at_least(1), default=2, help="worker processes; default 2")
     a.add_argument("--seeds", type=int_in(1, 100), default=1,
                    help="sensor-noise seeds of the closed-loop runs (each row's figure is the worst); default 1")

@@ -219,7 +219,7 @@ def report(res: Results) -> str:
               "ART cache) expect more; measure with DWT CYCCNT on hardware.",
               "",
               *count_rows(res), "",
-              f"Before and after (issue 13): the previous API, one kernel per step (every select evaluating "
+              f"This API against the previous one: the previous API, one kernel per step (every select evaluating "
               f"both sides, the recovery law and the guard's stand-ins on every sample), from the committed "
               f"docs/pil_report.md of {BEFORE_REF}, same trajectories; this API: the verdict kernel, then the "
               "normal-path plan or the full kernel.", "",
