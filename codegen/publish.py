@@ -75,6 +75,7 @@ FIGURES: dict[str, str] = {
 HAND_WRITTEN: tuple[str, ...] = (
     "specification.md",  # the specification this repository implements
     "valve-model.md",  # the servodistributor flow model (complements specification.md)
+    "guide.md",  # the user guide (the README's long form)
 )
 
 
