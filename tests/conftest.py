@@ -28,6 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+pytest_plugins = ["tests.require_tools"]  # REQUIRE_TOOLS=1: a missing tool fails, naming it
+
 
 # --- certificate: random expressions and boxes, Phi ---------------------------------------------
 

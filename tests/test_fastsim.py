@@ -334,8 +334,12 @@ def test_end_stop_contact_integrates_or_is_flagged(params) -> None:
     """The campaign's lightest carriage (0.8 M) pushed into the stop: h = 0.5 ms is outside RK4's
     stability interval there (h |lambda| = 3.4); the contact integrator matches CVODES, and without it
     the run is a simulator failure (RK4 step unstable), not a blown-up 'beyond stroke'."""
-    light = dataclasses.replace(params, plant=dataclasses.replace(params.plant, M=0.8 * params.plant.M))
-    duration = 0.6  # contact from ~0.15 s on
+    # A controller that lets the 6 kN push drive the carriage onto the stop (contact from ~0.15 s): the gains of
+    # softer gains (w = 12, k1 = 300, k2 = 1500, q_w = 1e5); the file's design holds it off the stop.
+    soft = dataclasses.replace(params.controller, Q_diag=(12.0**6, 12.0**4, 12.0**2), k1=300.0, k2=1500.0)
+    light = dataclasses.replace(params, plant=dataclasses.replace(params.plant, M=0.8 * params.plant.M),
+                                controller=soft, estimator=dataclasses.replace(params.estimator, q_w=1.0e5))
+    duration = 0.6
     ref = sim.Reference(0.0, 1.0, 0.0)
     run = sim.simulate(light, sim.SymbolicController("proposed", params=light), t_F=2.0, duration=duration,
                        reference=ref, force=sim.Force(6000.0, 1.0), valve="iso")

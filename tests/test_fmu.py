@@ -219,7 +219,8 @@ def test_tunable_parameter_out_of_range_is_rejected(unzipped: tuple[object, str]
         # A rejected set changes nothing, not even its valid members.
         with pytest.raises(Exception, match=r"status 3 \(error\)"):
             c.slave.setReal([vr["k2"], vr["k1"]], [2000.0, -5.0])
-        assert c.slave.getReal([vr["k1"], vr["k2"]]) == [300.0, 1500.0]
+        cp = params_mod.load().controller  # the parameter file's values, what the FMU starts from
+        assert c.slave.getReal([vr["k1"], vr["k2"]]) == [cp.k1, cp.k2]
         # After the first step (P_set_params on a ready state): still rejected, still stepping.
         c.step(np.array([4.0e5, 3.0e5, 0.0, 0.0, 0.0]), np.zeros(4))
         with pytest.raises(Exception, match=r"status 3 \(error\)"):

@@ -136,7 +136,8 @@ def test_format_value_refuses_non_finite() -> None:
 def test_candidate_round_trip_and_bounds(params: params_mod.Params) -> None:
     """A candidate is its parameter set (Q = diag(w^6, w^4, w^2)); the file's design sits inside the space."""
     c = tune.Candidate.of(params)
-    assert c.params(params).controller.Q_diag == pytest.approx(params.controller.Q_diag, rel=1e-12)
+    # The file holds Q_diag = (w^6, w^4, w^2) to 7 significant digits (what report.values writes).
+    assert c.params(params).controller.Q_diag == pytest.approx(params.controller.Q_diag, rel=5e-7)
     assert tune.Candidate.from_x(c.x).k1 == pytest.approx(c.k1, rel=1e-12)
     assert c.on_bound() == []
     lo = tune.Candidate(*(tune.BOUNDS[n][0] for n in tune.NAMES))

@@ -24,19 +24,16 @@ of abs(sigma) is set by one event (a slip in the Stribeck region shortly after a
 moves with the noise realisation: ``--seeds`` takes the worst over several. Logs and runs are spread over
 ``workers`` processes; the identified rows start as soon as their log is identified.
 
-Measured (design/actuator.toml, seed 1; 3 logs and 42 runs, 135-235 s on two cores at a load of 2-3):
-row 1 worst 119 um (sine t_F = 1 s; 96 and 85 um at t_F = 2, 3 s, constant 13-21 um): FAIL by 19 um;
-unaware 4.3 mm (36x), exact truth 90 um. Row 2: 97 um, PASS. Row 3: 725 um, FAIL; unaware 1.24 mm, the
-truth's static level 947 um. Item 4: b_v, F_c, F_s, v_w within 1.4 %, v_s -6.4 % (its standard error is
-5.5 %: noise of the 9.42 s excitation, not a bias), FAIL on v_s.
+Measured (design/actuator.toml, seed 1; 3 logs and 42 runs, 259 s on two cores shared with other jobs):
+row 1 worst 65.8 um (sine t_F = 1 s; 59.8 and 55.8 um at t_F = 2, 3 s, constant 13-54 um): PASS; unaware
+749 um (11x), exact truth 71.5 um. Row 2: 74.4 um, PASS. Row 3: 393 um, FAIL; unaware 559 um, the truth's
+static level 257 um. Item 4: every parameter within 1.3 % on the static truth, PASS.
 
-Row 1 is at the target, not above it by a margin the identification could close: over seeds 1..6 the sine at
-t_F = 1 s gives 75-129 um with the identified block and 77-112 um with the exact truth (160 um at seed 0),
-and pressure offsets of +-0.3 Pa (a 3 mN force) move seed 1's figure from 79 to 119 um. Row 3 is structural:
-the sine's error peaks 0.35 s after each reversal, while the LuGre bristles (about g / sigma0 = 0.5-0.7 mm)
-turn over; a static map cannot represent that presliding, and no static block tried (v_w 2-40 mm/s, F_c 25-55
-N) brought the sine below 700 um. The LuGre log's |v| < 10 mm/s samples are presliding, not on the static
-level (hence its b_v -39 %, no Stribeck term, v_w 16 mm/s and a -3.3 N bias).
+Row 3 is structural: the sine's error peaks after each reversal, while the LuGre bristles (about g / sigma0 =
+0.5-0.7 mm) turn over; a static map cannot represent that presliding, and the LuGre log's |v| < 10 mm/s samples
+are presliding, not on the static level (hence its b_v -20 %, no Stribeck term and v_w 9 mm/s). The maximum of a
+row is set by one event (a slip shortly after a velocity reversal), so it moves with the noise realisation:
+``--seeds`` takes the worst over several.
 """
 
 from __future__ import annotations
