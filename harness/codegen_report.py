@@ -129,11 +129,12 @@ def render(params: Params, with_sil: bool = True) -> str:
     for fig in sorted((DOCS / "figures").glob("*.png")):
         out.append(f"![{fig.stem}](figures/{fig.name})")
         out.append("")
-    for name, what in (("metrics_bench.md", "paper experiments, bench sensors: metrics"),
+    for name, what in (("guide.md", "user guide"), ("metrics_bench.md", "paper experiments, bench sensors: metrics"),
                        ("metrics_ideal.md", "paper experiments, ideal sensors: metrics"),
                        ("acceptance.md", "bench-sensor targets"), ("gains.md", "observer gain study"),
                        ("tune.md", "design tune over the realism suite (make tune)"),
                        ("realism.md", "realism suite (make realism)"),
+                       ("identify_acceptance.md", "friction identified from a bench log, in closed loop"),
                        ("target_report.md", "Cortex-M4F size and stack"),
                        ("pil_report.md", "processor-in-the-loop on an emulated Cortex-M4F"),
                        ("misra_report.md", "MISRA C check"), ("campaign_summary.md", "Monte-Carlo campaign")):
