@@ -166,7 +166,7 @@ def psi_cf(p: Params, x: np.ndarray, dddy_ref: float) -> float:
     return float(closed_form_psi(p, np.asarray(x, dtype=float), dddy_ref))
 
 
-# --- the "acceleration" decomposition of y''' (issue 11, item 3) ---------------------------------
+# --- the "acceleration" decomposition of y''' ---------------------------------
 #
 # When a signal a for dv/dt is available, the last derivative uses it instead of the model of dv/dt.
 # From eq. (1), y'' = dv/dt = (S (p_P - p_N) - b_v v - F_ext) / M, so

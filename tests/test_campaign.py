@@ -1,5 +1,5 @@
 """Monte-Carlo campaign: Dask results equal serial ones; resume skips rows; extension is deterministic;
-the draws (plant spread with a physical V0, bench sensors) and the issue-11 acceptance criteria."""
+the draws (plant spread with a physical V0, bench sensors) and the acceptance criteria."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The C library as an integrator uses it (issue 13): run-time parameters, the normal path, NULL
+"""The C library as an integrator uses it: run-time parameters, the normal path, NULL
 arguments, an uninitialised state, the status masks, the identity query and the float/double link guard.
 
 References for the expected values: the header's own text (the documented behaviour), the

@@ -1,4 +1,4 @@
-"""Every command-line entry point answers bad arguments with one line and a non-zero exit (issue 5)."""
+"""Every command-line entry point answers bad arguments with one line and a non-zero exit."""
 
 from __future__ import annotations
 
@@ -94,7 +94,7 @@ def test_profile_option() -> None:
         assert "Traceback" not in bad.stderr
 
 
-# --- every option's range is argparse's: one line naming the option and the value, exit code 2 (issue: a
+# --- every option's range is argparse's: one line naming the option and the value, exit code 2 (a
 # campaign with --workers -1 sat at 0 % with no error) ------------------------------------------------------
 
 MAINS = {"codegen": "codegen.__main__", "codegen.target": "codegen.target.cli", "codegen.misra": "codegen.misra.cli",

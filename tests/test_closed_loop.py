@@ -1,4 +1,4 @@
-"""Closed-loop runs of both controllers on the simulated bench (issue 3)."""
+"""Closed-loop runs of both controllers on the simulated bench."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from harness.simulate import CONSTANT, NO_FORCE, PAPER_FORCE, SINE, Sensors, Sym
 
 P = params.load()
 TS = P.controller.Ts
-SIGMA_TF_BOUND = 0.1e-3  # m: issue 3, |sigma(t_F)| on the matched plant with F_ext = 0
-SIGMA_AFTER_BOUND = 1e-3  # m: issue 3, max |sigma| after t_F + 0.1 s with the paper's F_ext
+SIGMA_TF_BOUND = 0.1e-3  # m: |sigma(t_F)| on the matched plant with F_ext = 0
+SIGMA_AFTER_BOUND = 1e-3  # m: max |sigma| after t_F + 0.1 s with the paper's F_ext
 
 
 class ConstantVoltage:
@@ -79,7 +79,7 @@ def test_mismatched_plant_tracks() -> None:
 
 
 def test_bench_sensors_track() -> None:
-    # The shipped default on the bench's own sensors (issue 11): y with 0.5 um noise quantised to 1 um,
+    # The shipped default on the bench's own sensors: y with 0.5 um noise quantised to 1 um,
     # pressures with 500 Pa noise, no velocity or acceleration sensor (NaN fields): the step's ESO
     # estimates v and a from y and the pressures.
     assert P.estimator.kind == "eso"

@@ -2,7 +2,7 @@
 
 States are built by field name (control_law.STATE_NAMES), so the tests do not depend on the layout.
 
-Profiles (issue 11): the tests of the law's mechanics (closed forms of eq. (3), the observer fed with the
+Profiles: the tests of the law's mechanics (closed forms of eq. (3), the observer fed with the
 measured acceleration, sign resolution, saturation, the Phi floor, delta propagation, the t_F clamp,
 the [18] step, the Q = I closed forms of M and A_c) are written around a measured v and a and the
 paper's eq. (3) decomposition, so they build their controller from ``params.load(profile="accelerometer")``
@@ -59,7 +59,7 @@ def proposed_state(p: Params, target: float, t: float = 0.5, delta: np.ndarray |
     delta = np.array([0.1, 0.2, 0.3]) if delta is None else delta
     psi = psi_cf(p, MEAS[:4], REF[3])
     Ts = p.controller.Ts
-    k, n_f = round(t / Ts), round(p.controller.t_F / Ts)  # the state counts samples (issue 12)
+    k, n_f = round(t / Ts), round(p.controller.t_F / Ts)  # the state counts samples
     active = k < n_f  # samples k < N = t_F / Ts (ZOH reading)
     u_n = -K_FB @ XS + (delta[2] if active else 0.0)
     v1 = u_n - psi - target  # u_tilde = u_n - z = u_n - v1

@@ -1,6 +1,6 @@
 """One step of the discrete controllers (design/control_law.py) in the shipped default configuration.
 
-``params.load()`` without a profile (issue 11): v and a are not measured, so the step reads p_N, p_P and
+``params.load()`` without a profile: v and a are not measured, so the step reads p_N, p_P and
 y, estimates v and a with the ESO on y and the pressures (design/estimator.py), and uses the
 "acceleration" decomposition with Q = diag(1e6, 1e4, 100). The law's mechanics with v and a measured
 are tested in tests/test_control_law.py; states and diagnostics are built and read by field name
@@ -28,7 +28,7 @@ def p() -> Params:
     return params_mod.load(profile="accelerometer")
 
 
-# --- the shipped default: the ESO inside the step (issue 11) ------------------------------------------
+# --- the shipped default: the ESO inside the step ------------------------------------------
 #
 # Independent references: the chain [y, v, a, w, dw] of design/estimator.py discretised by hand
 # (a chain of integrators: Ad = sum_k (Ts N)^k / k!, Bd = [Ts^3/6, Ts^2/2, Ts, 0, 0]), Psi_a of the

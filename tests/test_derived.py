@@ -136,7 +136,7 @@ def test_terms_track_the_parameters(p: Params) -> None:
     np.testing.assert_allclose(b, a / 2, rtol=1e-13)
 
 
-# --- the "acceleration" decomposition (issue 11, item 3) ------------------------------------------
+# --- the "acceleration" decomposition ------------------------------------------
 #
 # Reference: tests/closed_forms.py, closed_form_psi_accel / closed_form_lambda_accel, derived there
 # from spec section 2, eq. (1) and section 3, eq. (3) with the signal a in place of the model of dv/dt.

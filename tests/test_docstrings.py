@@ -1,4 +1,4 @@
-"""numpydoc on every public function and class of design/ and codegen/ (issue 14).
+"""numpydoc on every public function and class of design/ and codegen/.
 
 A public function with parameters needs a ``Parameters`` section, one that returns a value a
 ``Returns`` (or ``Yields``) section; properties and private names are exempt. Units live in

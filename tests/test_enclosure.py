@@ -133,7 +133,7 @@ def test_phi_enclosures_hold_the_exact_values(p: Params, phi_fns: dict[int, ca.F
 
 def round_to_nearest_mean_value(f: ca.Function, lo: list[np.ndarray], hi: list[np.ndarray]
                                 ) -> tuple[np.ndarray, np.ndarray]:
-    """The mean-value form as design/certificate.py computed it before issue 12: kept to show the test can fail.
+    """A mean-value form rounded to nearest instead of outward: kept to show the test can fail.
 
     f(c) by plain float evaluation with a relative slack of 1e-13; x - c, the products and the sums rounded
     to nearest.

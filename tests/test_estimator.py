@@ -1,4 +1,4 @@
-"""The state estimators of the step (design/estimator.py, issue 11), in Python and in C."""
+"""The state estimators of the step (design/estimator.py), in Python and in C."""
 
 from __future__ import annotations
 

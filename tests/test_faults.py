@@ -1,11 +1,11 @@
-"""Faults in closed loop (issue 5): each scenario has a pass/fail criterion.
+"""Faults in closed loop: each scenario has a pass/fail criterion.
 
 The fault hook of ``simulate`` corrupts what the controller sees; the plant is
 the matched bench with the paper's F_ext. After the fault ends (or the output
 last saturates), tracking must be back within RECOVERY_BOUND in RECOVERY_TIME
 and stay there for HOLD seconds.
 
-Configurations (issue 11): every scenario runs the shipped default (``params.load()``: the ESO in the
+Configurations: every scenario runs the shipped default (``params.load()``: the ESO in the
 step, bench design gains) and the ``accelerometer`` profile (the previous design, v and a measured).
 """
 
@@ -30,10 +30,10 @@ FAULT_START, FAULT_END = 2.5, 2.7  # s: after t_F = 2 s, while F_ext is near its
 # over-capacity force pulse.
 RECOVERY_TIME = 2.0
 HOLD = 2.0  # s: the bound must then hold this long
-RECOVERY_BOUND = 1e-3  # m: the tracking bound of issue 3
+RECOVERY_BOUND = 1e-3  # m: the tracking bound after a fault
 
 
-# Two defects of the first estimator design failed three scenarios here (issue 11): the ESO's
+# Two defects of the first estimator design failed three scenarios here: the ESO's
 # prediction held the pneumatic-spring part of the known jerk explicitly (it diverged with u
 # saturated on an end stop), and the fallback coasted the estimator on a stale acceleration (35 mm
 # of drift in 0.2 s). design/estimator.py now takes that part implicitly and holds the estimate

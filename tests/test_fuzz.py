@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the compiled C step (issue 5).
+"""Property-based fuzzing of the compiled C step.
 
 Hypothesis draws batches of records (random, extreme, NaN/Inf, denormals, and
 sequences with bad samples between good ones); a small C driver replays each

@@ -1,4 +1,4 @@
-"""Data flows one way (issue 14): design < codegen < harness.
+"""Data flows one way: design < codegen < harness.
 
 design/ may import only design and third-party packages, codegen/ design and codegen, harness/ all
 three. Every module is read as an AST, imports inside functions included, and each import of a

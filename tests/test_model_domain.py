@@ -1,4 +1,4 @@
-"""The step evaluates its model only where it was fitted and certified (issue 12, items 1 and 5)."""
+"""The step evaluates its model only where it was fitted and certified."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ P = params.load()
 CP, DOM, G = P.controller, P.domain, P.guard
 IDX = {n: i for i, n in enumerate(cl.STATE_NAMES)}
 DIAG = {n: i for i, n in enumerate(cl.DIAG_NAMES)}
-N_POINTS = 100_000  # issue 12: >= 1e5 points of the whole guard box
+N_POINTS = 100_000  # >= 1e5 points of the whole guard box
 V1_SIGN = 1e9  # m/s^3: |v1| far above |u_n - Psi| (up to ~2e6 at 5 m/s near a stop), so -v1 fixes sign(u_tilde - Psi)
 
 

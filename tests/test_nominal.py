@@ -189,7 +189,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.parametrize("xs0,expected", TABLE)
 def test_cli_delta0_json(xs0: np.ndarray, expected: np.ndarray) -> None:
-    # The paper's table is the paper's design (Q = I): its profile (issue 11: the default is the bench design).
+    # The paper's table is the paper's design (Q = I): its profile (the default is the bench design).
     out = run_cli("--profile", "paper", "delta0", "--tf", "2", "--x0", *[repr(float(v)) for v in xs0], "--json")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)

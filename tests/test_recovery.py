@@ -1,10 +1,10 @@
-"""The recovery law (design/recovery.py) and the step's mode logic around it (issue 5).
+"""The recovery law (design/recovery.py) and the step's mode logic around it.
 
 References: the cascade's closed form written out by hand, its Jacobian's eigenvalues,
 an exact ZOH simulation of the sampled nominal loop (for the re-plan gain), and the
 statuses/state fields the step documents in design/control_law.py.
 
-Profiles (issue 11): the mode-logic tests (saturation, exit box, contact freeze, fallback and observer
+Profiles: the mode-logic tests (saturation, exit box, contact freeze, fallback and observer
 restart, re-plan) set the observer prior against a measured acceleration, so their controller is built
 from ``params.load(profile="accelerometer")`` (v and a measured, eq. (3), Q = I). The same transitions
 on the shipped default (``params.load()``: the ESO reads p_N, p_P, y only) are tested at the end, with
@@ -278,7 +278,7 @@ def test_bad_first_sample_starts_as_after_a_fallback(p: Params, ctl: dict[str, c
     assert d[DIAG["e"]] == 0.0 and st & cl.STATUS_RECOVERY and nxt[IDX["mode"]] == 1.0
 
 
-# --- the same transitions on the shipped default: the ESO inside the step (issue 11) ------------------
+# --- the same transitions on the shipped default: the ESO inside the step ------------------
 
 EST = slice(IDX["y_hat"], IDX["dw_hat"] + 1)
 

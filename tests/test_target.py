@@ -74,7 +74,7 @@ def test_cross_compile_double_and_float(tmp_path: Path) -> None:
         # The init's CasADi kernel is a separate static function: its frame counts in the init's worst case.
         assert r.stacks["init"].total > r.stacks["init"].own
     # The state is the controller's 16 reals, a parameter pointer (4 B on ARM) and the ready word:
-    # no CasADi work area any more (issue 13: <= 256 B).
+    # no CasADi work area (<= 256 B).
     nx = len(control_law.STATE_NAMES)
     assert results[("pt3sm", "double")].state_bytes == nx * 8 + 4 + 4
     assert results[("pt3sm", "float")].state_bytes == nx * 4 + 4 + 4
