@@ -10,8 +10,11 @@ from harness.simulate import CONSTANT, NO_FORCE, PAPER_FORCE, SINE, Sensors, Sym
 
 P = params.load()
 TS = P.controller.Ts
-SIGMA_TF_BOUND = 0.1e-3  # m: |sigma(t_F)| on the matched plant with F_ext = 0
-SIGMA_AFTER_BOUND = 1e-3  # m: max |sigma| after t_F + 0.1 s with the paper's F_ext
+# The ideal-sensor acceptance targets (harness.experiments.targets: 10 um each), on the matched plant with ideal
+# sensors; docs/acceptance.md measures 3.2 um (F_ext = 0, sigma(t_F)) and 1.1 um (after t_F + 0.1 s) as worst cases.
+SIGMA_TF_BOUND = 10e-6  # m: |sigma(t_F)| with F_ext = 0
+SIGMA_AFTER_BOUND = 10e-6  # m: max |sigma| after t_F + 0.1 s with the paper's F_ext
+ISO_AFTER_BOUND = 20e-6  # m: the same on the ISO 6358 truth valve (harness.realism's "ISO valve, sine" bound)
 
 
 class ConstantVoltage:
@@ -75,7 +78,7 @@ def test_mismatched_plant_tracks() -> None:
     # ISO 6358 truth vs 5th-order polynomial model: up to 12 % flow mismatch (valve-model.md).
     r = simulate(P, SymbolicController("proposed", params=P), t_F=2.0, duration=3.0, reference=SINE, force=PAPER_FORCE,
                  valve="iso")
-    assert metrics(r, TS)["max_sigma_after_tF_0.1"] < SIGMA_AFTER_BOUND
+    assert metrics(r, TS)["max_sigma_after_tF_0.1"] < ISO_AFTER_BOUND
 
 
 def test_bench_sensors_track() -> None:
