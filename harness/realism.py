@@ -27,6 +27,7 @@ import numpy as np
 
 from design.params import Params
 from harness import fastsim as fs
+from harness.campaign.draws import ID_ERROR  # the identification error a commissioned controller carries
 
 DURATION = 8.0  # s per run: t_F <= 3 s, and at least 5 s of tracking after it (several velocity reversals)
 DELAY_MAX = 1  # samples: the longest delay of a scenario (one library per valve serves them all)
@@ -34,7 +35,6 @@ KINDS = ("proposed", "ism")
 VALVES = ("poly", "iso")
 # Friction of a real cylinder's seals (a few % of S p_s = 3.2 kN): Coulomb 50 N with a Stribeck peak of 70 N.
 SEALS = {"F_c": 50.0, "F_s": 70.0, "v_s": 0.01, "v_w": 2e-3}
-ID_ERROR = 0.05  # relative error of each identified friction parameter (harness.identify: within 1-7 %)
 
 
 @dataclass(frozen=True)

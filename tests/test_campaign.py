@@ -160,7 +160,7 @@ def test_classify_puts_simulator_failure_first() -> None:
     reason = campaign.classify(blown, y_max)
     assert reason.startswith("simulator failure:") and "RK4 step unstable" in reason and "5.166" in reason
     assert campaign.classify(_metrics(energy_u2=float("nan")), y_max).startswith("non-finite controller output")
-    # Issue 11's bound: 1 mm after t_F.
+    # The campaign's failure bound: 1 mm after t_F.
     assert campaign.FAIL_MAX_SIGMA == 1e-3
     assert campaign.classify(_metrics(max_sigma_after_tF=0.99e-3), y_max) == ""
     assert campaign.classify(_metrics(max_sigma_after_tF=1.01e-3), y_max).startswith("max error after t_F")

@@ -94,7 +94,7 @@ def test_bench_sensors_track() -> None:
     assert np.all(np.isnan(r.meas[:, 2])) and np.all(np.isnan(r.meas[:, 4]))  # really no v, a sensor
     assert np.all(np.isfinite(r.u)) and np.abs(r.u).max() <= P.domain.u_max
     assert not np.any(r.d("status").astype(int) & control_law.FAULT_MASK)  # unread NaN fields are no fault
-    # Issue 11's target (harness/experiments.py, targets()): bench sensors, matched plant, max abs(sigma)
+    # The bench-sensor acceptance target (harness/experiments.py, targets()): matched plant, max abs(sigma)
     # after t_F + 0.1 s <= 0.1 mm. About 3 um was measured on a 4 s run; on this 1.5 s run, 2.7 / 3.0 /
     # 3.2 um for seeds 0 / 1 / 2 (abs(sigma(t_F)) about 2 um): 0.1 mm leaves a wide margin.
     assert metrics(r, TS)["max_sigma_after_tF_0.1"] < 0.1e-3

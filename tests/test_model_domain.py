@@ -110,7 +110,7 @@ def _plan_reference(c: nominal.Chain, Ns: list[int]) -> dict[int, tuple[np.ndarr
 
 @pytest.mark.parametrize("profile", [None, "accelerometer"])
 def test_embedded_delta0_verified_over_the_whole_t_f_range(profile: str | None) -> None:
-    # Issue 12: <= 1e-10 relative wherever t_F may be set, for the shipped design (poles near 10 1/s)
+    # <= 1e-10 relative (the plan's accuracy target) wherever t_F may be set, for the shipped design (poles near 10 1/s)
     # and for Q = I (near 1 1/s). Reference: the definition, in long double (above).
     p = params.load(profile=profile)
     cp = p.controller
