@@ -68,11 +68,11 @@ report-c: venv codegen
 	$(PYTHON) -m harness.experiments --out report/c --controller c
 
 ## bench: the C step next to a minimal generated step of the law, ctypes, CasADi; the closed-loop simulators
-## side by side (fast, plain C loop, CVODES, scipy) and the fast simulator against commit 0380609 (needs git);
+## side by side (fast, plain C loop, CVODES, scipy);
 ## into report/bench/
 bench: venv
 	$(PYTHON) -m harness.bench_controller --out report/bench/bench_controller.txt
-	$(PYTHON) -m harness.bench_sim --baseline 0380609 --report report/bench/bench_sim.txt
+	$(PYTHON) -m harness.bench_sim --report report/bench/bench_sim.txt
 
 ## campaign: a 40-run Monte-Carlo campaign on the fast simulator, into report/campaign/
 campaign: venv
@@ -125,7 +125,7 @@ publish: codegen
 	$(PYTHON) -m harness.pil --out docs/pil_report.md
 	$(PYTHON) -m codegen.target --out docs/target_report.md
 	$(PYTHON) -m harness.bench_controller --out docs/bench_controller.txt
-	$(PYTHON) -m harness.bench_sim --baseline 0380609 --report docs/bench_sim.txt
+	$(PYTHON) -m harness.bench_sim --report docs/bench_sim.txt
 	$(PYTHON) -m harness.codegen_report
 	$(PYTHON) -m pytest -q tests/test_docs_current.py
 

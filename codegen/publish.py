@@ -56,7 +56,7 @@ PUBLISHED: dict[str, str] = {
     "pil_report.md": "python -m harness.pil --out docs/pil_report.md",
     "target_report.md": "python -m codegen.target --out docs/target_report.md",
     "bench_controller.txt": "python -m harness.bench_controller --out docs/bench_controller.txt",
-    "bench_sim.txt": "python -m harness.bench_sim --baseline 0380609 --report docs/bench_sim.txt",
+    "bench_sim.txt": "python -m harness.bench_sim --report docs/bench_sim.txt",
     "codegen_report.md": "python -m harness.codegen_report (also `make codegen`)",
     "codegen_report.html": "python -m harness.codegen_report (also `make codegen`)",
 }

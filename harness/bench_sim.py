@@ -1,7 +1,7 @@
 """Benchmark of the closed-loop simulators on one paper experiment (``python -m harness.bench_sim``).
 
 1. ``fast``: the compiled simulator (harness.fastsim), one C call per run, at its default RK4 sub-steps
-   and at the previous default (2 per sample), timed side by side (interleaved, one process);
+   and at a coarser 2 per sample, timed side by side (interleaved, one process);
 2. ``reference``: harness.simulate.simulate (CVODES, RTOL/ATOL of the harness, per-sample reset);
 3. ``scipy``: what a user writes first: per-sample ``scipy.integrate.solve_ivp`` (RK45) on the numeric
    truth rhs (a CasADi Function called from Python) with the CasADi controller step;
@@ -42,7 +42,7 @@ from codegen.cli import Parser, int_at_least, output_path, positive_float
 from codegen.publish import report_dir, tee_stdout, write_stamped
 
 SIMULATORS = ("fast", "reference", "scipy", "c-loop")
-OLD_SUBSTEPS = 2  # RK4 sub-steps per sample of the fast simulator before they were chosen by measured error
+COARSE_SUBSTEPS = 2  # RK4 sub-steps per sample: what the coarser integration would save
 SCIPY_RTOL = 1e-6  # solve_ivp tolerances a first-time user picks (defaults are 1e-3 / 1e-6)
 SCIPY_ATOL = 1e-9
 FAST_DECIMATION = 10  # the fast simulator records every 10th sample (as in campaigns); accuracy is compared there
@@ -109,12 +109,12 @@ def c_loop_run(params, duration: float, sensors: str = "ideal") -> tuple[np.ndar
 
 
 def _fast_variants() -> dict[str, int]:
-    """Name -> RK4 sub-steps of the fast simulator rows: the default and the previous default."""
+    """Name -> RK4 sub-steps of the fast simulator rows: the default and a coarser one."""
     from harness import fastsim as fs
 
     names = {f"fast {fs.DEFAULT_SUBSTEPS}": fs.DEFAULT_SUBSTEPS}
-    if fs.DEFAULT_SUBSTEPS != OLD_SUBSTEPS:
-        names[f"fast {OLD_SUBSTEPS} (old)"] = OLD_SUBSTEPS
+    if fs.DEFAULT_SUBSTEPS != COARSE_SUBSTEPS:
+        names[f"fast {COARSE_SUBSTEPS}"] = COARSE_SUBSTEPS
     return names
 
 

@@ -119,7 +119,7 @@ def _plots(runs: dict[Case, Run], out: Path, backend: str, sensors: str) -> list
 
     written = []
     for refname in REFERENCES:
-        fig, axes = plt.subplots(4, 2, figsize=(14, 12), sharex=True)
+        fig, axes = plt.subplots(5, 2, figsize=(14, 14), sharex=True)
         for j, ctrl in enumerate(("proposed", "ism")):
             title = "proposed (super-twisting observer)" if ctrl == "proposed" else "reference [18] (integral SMC)"
             for tf in T_FS:
@@ -128,20 +128,24 @@ def _plots(runs: dict[Case, Run], out: Path, backend: str, sensors: str) -> list
                 if r is None:
                     continue
                 axes[0, j].plot(r.t, r.x[:, 3] * 1e3, label=f"y, t_F = {tf:g} s")
-                axes[1, j].plot(r.t, (r.x[:, 3] - r.ref[:, 0]) * 1e3, label=f"t_F = {tf:g} s")
-                axes[2, j].plot(r.t, r.u, lw=0.6, label=f"t_F = {tf:g} s")
+                sigma = r.x[:, 3] - r.ref[:, 0]
+                axes[1, j].plot(r.t, sigma * 1e3, label=f"t_F = {tf:g} s")
+                # The converged error is microns against a millimetre transient: its own panel, from t_F on.
+                axes[2, j].plot(r.t, np.where(r.t >= tf, sigma * 1e6, np.nan), lw=0.8, label=f"t_F = {tf:g} s")
+                axes[3, j].plot(r.t, r.u, lw=0.6, label=f"t_F = {tf:g} s")
                 if tf == 2.0:
-                    axes[3, j].plot(r.t, r.x[:, 1] / 1e5, label="p_P")
-                    axes[3, j].plot(r.t, r.x[:, 0] / 1e5, label="p_N")
+                    axes[4, j].plot(r.t, r.x[:, 1] / 1e5, label="p_P")
+                    axes[4, j].plot(r.t, r.x[:, 0] / 1e5, label="p_N")
             if r is not None:
                 axes[0, j].plot(r.t, r.ref[:, 0] * 1e3, "k--", lw=1, label="y_ref")
             axes[0, j].set_title(title)
             axes[0, j].set_ylabel("position [mm]")
             axes[1, j].set_ylabel("sigma = y - y_ref [mm]")
             axes[1, j].set_ylim(-5, 5)
-            axes[2, j].set_ylabel("u [V]")
-            axes[3, j].set_ylabel("pressure [bar] (t_F = 2 s)")
-            axes[3, j].set_xlabel("t [s]")
+            axes[2, j].set_ylabel("sigma from t_F on [um]")
+            axes[3, j].set_ylabel("u [V]")
+            axes[4, j].set_ylabel("pressure [bar] (t_F = 2 s)")
+            axes[4, j].set_xlabel("t [s]")
             for ax in axes[:, j]:
                 ax.grid(True)
                 ax.legend(fontsize=7, loc="upper right")

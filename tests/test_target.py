@@ -85,6 +85,6 @@ def test_cross_compile_double_and_float(tmp_path: Path) -> None:
     assert not any(c.startswith("__aeabi_d") for c in pf.callees)
     assert pf.size.text < pd.size.text
     text = target.report(list(results.values()))
-    assert "| pt3sm | double |" in text and "| pt3sm | float |" in text
-    # Before and after side by side, with the committed figures of the previous API.
-    assert "| pt3sm | double | 127092 -> " in text and "| pt3sm | float | 67692 -> " in text
+    # Each row carries the figures measured above (arm-none-eabi-size's text, sizeof the state).
+    for r in (pd, pf):
+        assert f"| pt3sm | {r.precision} | {r.size.text} | 0 | 0 | {r.state_bytes} |" in text

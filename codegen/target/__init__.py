@@ -5,7 +5,7 @@ with ``arm-none-eabi-gcc`` and :data:`ARM_FLAGS`, in double (generated/) and in
 float (build/float/, :mod:`codegen.single`), into ``build/arm/<precision>/``.
 Reported per object: text/data/bss (``arm-none-eabi-size``), ``sizeof(<prefix>_state)``
 on the target, and per entry point (``<prefix>_step``, ``<prefix>_init``) the code it
-reaches and its worst-case stack, next to the figures of the previous API (:data:`BEFORE`).
+reaches and its worst-case stack.
 
 Code of an entry point: the sizes (``arm-none-eabi-nm -S``) of the object's functions
 reachable from it in the call graph below (the step reaches the static verdict, plan
@@ -35,7 +35,7 @@ from codegen.target.callgraph import frames_and_calls, reachable, worst_chain
 from codegen.target.cli import main
 from codegen.target.measure import ENTRIES, Result, Stack, analyse, build_all, entry_symbol
 from codegen.target.parse import Size, parse_nm_sizes, parse_nm_symbols, parse_size, parse_su
-from codegen.target.report import BEFORE, BEFORE_REF, REPORT, comparison, pil_lines, report, table
+from codegen.target.report import REPORT, pil_lines, report, table
 from codegen.target.toolchain import (
     ARM_CC,
     ARM_DIR,
@@ -61,5 +61,5 @@ __all__ = [
     # measure: one object's figures, all of them
     "ENTRIES", "Stack", "Result", "entry_symbol", "analyse", "build_all",
     # report, cli
-    "REPORT", "BEFORE", "BEFORE_REF", "table", "comparison", "pil_lines", "report", "main",
+    "REPORT", "table", "pil_lines", "report", "main",
 ]

@@ -7,7 +7,7 @@ import sys
 from codegen.cli import Parser, output_path
 from codegen.publish import report_dir, write_stamped
 from codegen.target.measure import build_all
-from codegen.target.report import comparison, report, table
+from codegen.target.report import report, table
 from codegen.target.toolchain import ARM_CC, available
 
 
@@ -39,7 +39,6 @@ def main(argv: list[str] | None = None) -> int:
     precisions = ("double", "float") if a.precision == "both" else (a.precision,)
     results = build_all(precisions)
     print("\n".join(table(results)))
-    print("\n".join(comparison(results)))
     for r in results:
         print(f"{r.prefix} {r.precision} step calls: {', '.join(r.callees) or 'none'}")
     if not a.no_report:

@@ -1,4 +1,4 @@
-"""docs/target_report.md: the figures of this API, the previous API's beside them, chains, callees and notes."""
+"""docs/target_report.md: code size, state and stack of each build, its call chains, callees and notes."""
 
 from __future__ import annotations
 
@@ -9,19 +9,6 @@ from codegen.target.measure import ENTRIES, Result
 from codegen.target.toolchain import ARM_FLAGS, FLOAT_EXTRA, toolchain_version
 
 REPORT = ROOT / "docs" / "target_report.md"
-
-# The previous API (state with the CasADi work area, one kernel per step), from the committed
-# docs/target_report.md of commit 0380609 (generated/ sources digest 288a3028ad798de6), same
-# toolchain and flags: (prefix, precision) -> text, state, step frame, step worst case,
-# init frame, init worst case [B].
-BEFORE_REF = "commit 0380609, generated/ sources digest `288a3028ad798de6`"
-BEFORE: dict[tuple[str, str], tuple[int, int, int, int, int, int]] = {
-    ("pt3sm", "double"): (127092, 3664, 760, 832, 120, 2924),
-    ("ism3", "double"): (125160, 3656, 680, 712, 120, 2932),
-    ("pt3sm", "float"): (67692, 1840, 368, 384, 80, 1584),
-    ("ism3", "float"): (65904, 1832, 344, 360, 80, 1584),
-}
-
 
 def table(results: list[Result]) -> list[str]:
     """Markdown table of the figures of this API.
@@ -45,40 +32,6 @@ def table(results: list[Result]) -> list[str]:
         rows.append(f"| {r.prefix} | {r.precision} | {r.size.text} | {r.size.data} | {r.size.bss} | "
                     f"{r.state_bytes} | {s.code} (+ {s.lib_code}) | {s.own} | {s.total} | "
                     f"{i.code} (+ {i.lib_code}) | {i.own} | {i.total} |")
-    return rows
-
-
-def _change(before: int, after: int) -> str:
-    """``before -> after (+x %)`` of two figures [B]."""
-    pct = f" ({(after - before) / before * 100:+.0f} %)" if before else ""
-    return f"{before} -> {after}{pct}"
-
-
-def comparison(results: list[Result]) -> list[str]:
-    """Markdown table: the previous API's figures (:data:`BEFORE`) against these, side by side.
-
-    Parameters
-    ----------
-    results : list of Result
-        The figures after; a result without an entry in :data:`BEFORE` gets no row.
-
-    Returns
-    -------
-    list of str
-        Rows ``before -> after (change)`` of text, state and the step's and init's frames and worst cases [B].
-    """
-    rows = ["| controller | precision | text [B] | state [B] | step frame [B] | step worst-case [B] "
-            "| init frame [B] | init worst-case [B] | state + step worst-case [B] |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in results:
-        b = BEFORE.get((r.prefix, r.precision))
-        if b is None:
-            continue
-        s, i = r.stacks["step"], r.stacks["init"]
-        after = (r.size.text, r.state_bytes, s.own, s.total, i.own, i.total)
-        cells = [_change(x, y) for x, y in zip(b, after, strict=True)]
-        cells.append(_change(b[1] + b[3], r.state_bytes + s.total))
-        rows.append(f"| {r.prefix} | {r.precision} | " + " | ".join(cells) + " |")
     return rows
 
 
@@ -111,15 +64,15 @@ def pil_lines() -> list[str]:
     Returns
     -------
     list of str
-        A Markdown section with the counts table and the before/after one [instructions].
+        A Markdown section with the counts table [instructions].
     """
     pil = ROOT / "docs" / "pil_report.md"
     if not pil.exists():
         return ["## Instructions per step", "", "_Run `make pil` (processor-in-the-loop on QEMU) for them._", ""]
     text = pil.read_text().splitlines()
     rows: list[str] = []
-    # The counts table and the before/after one: each ends at the first line that is not a row.
-    for start in ("| build | normal path", "| build | normal median before"):
+    # The counts table ends at the first line that is not a row.
+    for start in ("| build | normal path",):
         head = next((i for i, ln in enumerate(text) if ln.startswith(start)), None)
         if head is None:
             continue
@@ -129,8 +82,7 @@ def pil_lines() -> list[str]:
         return []
     return ["## Instructions per step (from `make pil`, docs/pil_report.md)", "",
             "Counted by QEMU (`-icount shift=0`) on the emulated Cortex-M4F: instructions, not cycles; the "
-            "times are an estimate at one instruction per cycle, a lower bound. The second table is the previous "
-            "API against this one.", "", *rows]
+            "times are an estimate at one instruction per cycle, a lower bound.", "", *rows]
 
 
 def report(results: list[Result], accuracy: object | None = None) -> str:
@@ -159,7 +111,7 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              "## Figures", "", *table(results), "",
              "text/data/bss: `arm-none-eabi-size` of the object (every entry point; `P_params_default` is const, "
              "in text). state: `sizeof(<prefix>_state)` on the target (the controller state `<prefix>_x`, the "
-             "parameter pointer and the ready word; no CasADi work area any more: the kernels use stack locals), "
+             "parameter pointer and the ready word; no CasADi work area: the kernels use stack locals), "
              "caller-owned RAM, so not in bss. Code of an entry point: the object's functions reachable from it "
              "(`arm-none-eabi-nm -S`; the step's verdict, plan and full kernels are inlined into it by GCC, "
              "the init kernel is not), and the library code it reaches (libgcc, newlib).", "",
@@ -168,19 +120,6 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              "every static kernel function GCC did not inline) from the .su file, library callees (libgcc, newlib: "
              "no .su files) from their prologues in the linked image. The step's worst case covers both of its "
              "paths (verdict + plan, verdict + full): the call graph holds both.", "",
-             "## This API against the previous one", "",
-             f"Before: the previous API (`double x[NX]` plus the CasADi work area in the state, one kernel per "
-             f"step), from the committed docs/target_report.md of {BEFORE_REF}, same toolchain and flags. After: "
-             "this API (named state fields, parameters in a caller-owned struct, split step kernels, kernel "
-             "scratch on the stack).", "",
-             *comparison(results), "",
-             "The state no longer holds the CasADi work area: it shrinks to the controller's 16 reals, the "
-             "parameter pointer and the ready word. The kernels' scratch is stack locals now: the step's frame is "
-             "smaller than before, the init's worst case larger (its kernel, which GCC does not inline, keeps its "
-             "locals on the stack, where it used to borrow the state's work area). The last column, caller-owned "
-             "RAM plus the step's worst-case stack, is what a sampling task needs per instance. The text grows: "
-             "the step carries two kernels (plan and full) next to the verdict, and the wrapper validates the "
-             "parameter struct.", "",
              *_accuracy_lines(accuracy), *pil_lines(),
              "## Worst-case call chains", ""]
     for r in results:

@@ -40,9 +40,9 @@ T_F_CHOICES = (1.0, 2.0, 3.0)  # s
 REFERENCES = ("sine", "constant")  # 0.04 sin t, or 0.04 m
 # The spread drawn first, in this order (the draws before the friction ones; fs.SPREAD_NAMES appends the friction).
 BASE_SPREAD_NAMES = ("M", "b_v", "V0", "S", "T", "phi_scale", "psi_scale")
-# Seal friction of the truth plant (design.plant.friction_force), drawn after noise_seed so that every earlier
-# draw of a seed is what it was before friction existed. "none": the [plant] friction (F_c = F_s = 0 by
-# default: a campaign as before); "static": Coulomb F_c uniform in F_C_RANGE, with probability
+# Seal friction of the truth plant (design.plant.friction_force), drawn after noise_seed so that the other
+# draws of a seed do not depend on the friction form. "none": the [plant] friction (F_c = F_s = 0 by
+# default: the frictionless campaign); "static": Coulomb F_c uniform in F_C_RANGE, with probability
 # STRIBECK_PROBABILITY a Stribeck peak F_s uniform in [F_c, 1.5 F_c + 10 N] (else F_s = F_c), v_s and v_w
 # uniform in their ranges; "mixed" (the default): as "static", and with probability LUGRE_FRACTION the
 # dynamic LuGre truth instead (design.plant.lugre_friction, the same F_c >= LUGRE_F_C_MIN, F_s, v_s;

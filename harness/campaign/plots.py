@@ -63,7 +63,7 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: dict[str, list[fl
     # why: a simulator failure's metrics are NaN, not large; it is listed in the summary, not ranked here
     key[np.array([str(r["reason"]).startswith(FAILURES[0]) for r in table], dtype=bool)] = -np.inf
     worst = [int(table[j]["index"]) for j in np.argsort(-key, kind="stable")[:k]]
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     for j, i in enumerate(worst):
         spec = draw(cfg, i, params)
         r = simulate(sim, spec, p0, cfg, params)
@@ -74,9 +74,12 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: dict[str, list[fl
             lab += f", noise x{spec.noise_scale:.2f}, offset {spec.p_offset / 1e3:.2f} kPa, delay {spec.delay}"
         axes[0].plot(r.t, r.y * 1e3, color=f"C{j}", label=lab)
         axes[0].plot(r.t, r.r("y_ref") * 1e3, color=f"C{j}", ls=":", lw=0.8)
-        axes[1].plot(r.t, (r.y - r.r("y_ref")) * 1e3, color=f"C{j}")
+        sigma = r.y - r.r("y_ref")
+        axes[1].plot(r.t, sigma * 1e3, color=f"C{j}")
         axes[1].axvline(spec.t_F, color=f"C{j}", ls="--", lw=0.6)
-        axes[2].plot(r.t, r.r("u"), color=f"C{j}", lw=0.6)
+        # why: the error the criteria judge is microns, invisible on the transient's millimetre scale
+        axes[2].plot(r.t, np.where(r.t >= spec.t_F, sigma * 1e6, np.nan), color=f"C{j}", lw=0.8)
+        axes[3].plot(r.t, r.r("u"), color=f"C{j}", lw=0.6)
     y_max = params.domain.y_max * 1e3
     for s_ in (-1, 1):
         axes[0].axhline(s_ * y_max, color="k", lw=0.6, ls="--")
@@ -87,8 +90,9 @@ def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: dict[str, list[fl
     axes[1].set_ylim(-5, 5)
     for s_ in (-1, 1):
         axes[1].axhline(s_ * FAIL_MAX_SIGMA * 1e3, color="C3", lw=0.6, ls="--")
-    axes[2].set_ylabel("u [V]")
-    axes[2].set_xlabel("t [s]")
+    axes[2].set_ylabel("sigma from t_F on [um]")
+    axes[3].set_ylabel("u [V]")
+    axes[3].set_xlabel("t [s]")
     fig.suptitle(f"worst {k} runs by max |sigma| after t_F (recorded every {cfg.decimation} ms)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -17,12 +17,6 @@ from harness.pil.campaign import Results
 from harness.pil.counts import Counts
 from harness.pil.experiment import Trajectory
 
-# The previous API (one kernel per step, the CasADi work area in the state), from the committed
-# docs/pil_report.md of commit 0380609: precision -> (normal median, normal max, worst, worst path, init)
-# [instructions], pt3sm on the same two trajectories.
-BEFORE_REF = "commit 0380609 (generated/ sources digest `288a3028ad798de6`)"
-BEFORE = {"double": (26615, 26917, 28399, "REPLAN", 137320), "float": (2032, 2036, 2193, "REPLAN", 8520)}
-
 
 def _us(insns: float) -> str:
     return f"{insns / CLOCK_HZ * 1e6:.1f} us"
@@ -72,25 +66,6 @@ def count_rows(res: Results) -> list[str]:
         rows.append(f"| pt3sm {prec} | {med:.0f} / {normal.max()} | {worst} ({status_names(status)}) | "
                     f"{cs[0].init_insns} | {_us(med)} / {_us(worst)} ({worst / CLOCK_HZ * 1e3 * 100:.1f} % "
                     f"of 1 ms) |")
-    return rows
-
-
-def _change(before: float, after: float) -> str:
-    return f"{before:.0f} -> {after:.0f} ({(after - before) / before * 100:+.0f} %)"
-
-
-def comparison_rows(res: Results) -> list[str]:
-    """Markdown rows ``before -> after (change)``: the previous API's (:data:`BEFORE`) normal-path median and max,
-    worst path and init against these [instructions]."""
-    rows = ["| build | normal median before -> after [insns] | normal max [insns] | worst path [insns] "
-            "| init [insns] |", "|---|---:|---:|---:|---:|"]
-    for prec, cs, normal, worst, status in _by_precision(res):
-        if prec not in BEFORE:
-            continue
-        b = BEFORE[prec]
-        rows.append(f"| pt3sm {prec} | {_change(b[0], float(np.median(normal)))} | {_change(b[1], normal.max())} | "
-                    f"{_change(b[2], worst)} ({b[3]} -> {status_names(status)}) | "
-                    f"{_change(b[4], cs[0].init_insns)} |")
     return rows
 
 
@@ -219,11 +194,6 @@ def report(res: Results) -> str:
               "ART cache) expect more; measure with DWT CYCCNT on hardware.",
               "",
               *count_rows(res), "",
-              f"This API against the previous one: the previous API, one kernel per step (every select evaluating "
-              f"both sides, the recovery law and the guard's stand-ins on every sample), from the committed "
-              f"docs/pil_report.md of {BEFORE_REF}, same trajectories; this API: the verdict kernel, then the "
-              "normal-path plan or the full kernel.", "",
-              *comparison_rows(res), "",
               *_init_lines(res), "",
               "By path (status bits of the step):", "", *path_rows(res), "",
               "Normal path: samples without FALLBACK, RECOVERY, REPLAN, CONTACT or SATURATED. The step runs a small "
