@@ -6,7 +6,7 @@ PYTHON := $(BIN)/python
 STAMP := $(VENV)/.installed
 
 .PHONY: venv codegen test lint verify fit identify tune realism report report-c bench campaign fuzz fmu float target pil misra publish \
-	clean
+	docs clean
 
 venv: $(STAMP)
 
@@ -28,6 +28,14 @@ codegen: venv
 ## test: the whole test suite
 test: venv
 	$(PYTHON) -m pytest -q
+
+# docs reads docs/ and writes only build/docs/ (HTML and doctrees). Its paths are variables: tests/test_docs_current.py
+# fails on a recipe that names docs/, where only codegen and publish may write.
+SPHINX_SRC := docs
+SPHINX_OUT := build/docs
+## docs: the user guide and API reference (Sphinx, MyST, numpydoc) into build/docs/; any warning fails
+docs: venv
+	$(BIN)/sphinx-build -W --keep-going -b html $(SPHINX_SRC) $(SPHINX_OUT)
 
 lint: venv
 	$(BIN)/ruff check design codegen harness tests
@@ -78,9 +86,12 @@ bench: venv
 campaign: venv
 	$(PYTHON) -m harness.campaign --n 40 --seed 1 --out report/campaign
 
-## fuzz: >= 100,000 generated inputs through the C step, normal and ASan+UBSan builds (build/fuzz/)
+## fuzz: >= 100,000 generated inputs through the C step, normal and ASan+UBSan builds; then the libFuzzer harness
+## (clang, ASan+UBSan) for >= 1e7 steps of both controllers, corpus, crashes and logs in build/fuzz/; fails on any
+## finding (FUZZ_STATE_FINITE=0 drops the rule "no FAULT bit => finite state")
 fuzz: venv
 	$(PYTHON) -m pytest -q tests/test_fuzz.py
+	$(PYTHON) tests/fuzz/run_libfuzzer.py --steps 1e7 --state-finite $(or $(FUZZ_STATE_FINITE),1)
 
 ## target: Cortex-M4F cross-build (double and float): code size and worst-case stack of the step (report/target/)
 target: venv

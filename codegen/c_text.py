@@ -40,11 +40,11 @@ def banner(comment_open: str, comment_line: str, comment_close: str, lines: list
     Parameters
     ----------
     comment_open : str
-        The block's first line, e.g. "/*".
+        The block's first line, e.g. ``"/*"``.
     comment_line : str
-        The prefix of each text line, e.g. " * " (trailing blanks are stripped).
+        The prefix of each text line, e.g. ``" * "`` (trailing blanks are stripped).
     comment_close : str
-        The block's last line, e.g. " */"; "" for none.
+        The block's last line, e.g. ``" */"``; ``""`` for none.
     lines : list of str
         The text lines.
 
@@ -91,7 +91,7 @@ def c_field(fl: Field, real: str, width: int = 26) -> str:
     Returns
     -------
     str
-        E.g. "    pt3sm_real p_N;  /* Pa */" (no newline).
+        E.g. ``"    pt3sm_real p_N;  /* Pa */"`` (no newline).
     """
     decl = f"{real} {fl.name}" + (f"[{fl.size}]" if fl.size > 1 else "") + ";"
     note = f"{fl.unit}: {fl.doc}" if fl.doc else fl.unit
@@ -114,20 +114,49 @@ def c_literal(v: float) -> str:
     return c_double(v) if math.isfinite(v) else ""
 
 
-def par_checks(par: tuple[tunable.Tunable, ...], P: str) -> str:
-    """The C statements of ``P_params_check``: every entry finite and in its range.
+def finite_checks(prefix: str, fields_: tuple[Field, ...], P: str) -> str:
+    """C statements that clear ``ok`` when a field of a struct is NaN or Inf.
 
     Parameters
     ----------
-    par : tuple of Tunable
-        The tunable entries (``design.tunable.table``), with their ranges in their units.
+    prefix : str
+        C expression of the struct with its member operator, e.g. "x->".
+    fields_ : tuple of Field
+        The struct's real fields (``codegen.layout.Layout``).
     P : str
         The C prefix, e.g. "pt3sm".
 
     Returns
     -------
     str
-        One statement per entry (a loop for arrays) that clears ``ok`` on a bad value.
+        One statement per field (a loop for arrays).
+    """
+    lines = []
+    for fl in fields_:
+        if fl.size == 1:
+            lines.append(f"    ok = ok && {P}_finite({prefix}{fl.name});")
+        else:
+            lines.append(f"    for (i = 0; i < {fl.size}; ++i) {{ ok = ok && {P}_finite({prefix}{fl.name}[i]); }}")
+    return "\n".join(lines)
+
+
+def par_checks(par: tuple[tunable.Tunable, ...], orders: tuple[tunable.Order, ...], P: str) -> str:
+    """The C statements of ``P_params_check``: every entry finite and in its range, then the cross-field orders.
+
+    Parameters
+    ----------
+    par : tuple of Tunable
+        The tunable entries (``design.tunable.table``), with their ranges in their units.
+    orders : tuple of Order
+        ``design.tunable.orders``: the relations between entries (or an entry and a baked constant),
+        the same declarations the parameter file's loader checks.
+    P : str
+        The C prefix, e.g. "pt3sm".
+
+    Returns
+    -------
+    str
+        One statement per entry (a loop for arrays) and per order that clears ``ok`` on a bad value.
     """
     lines = []
     for t in par:
@@ -142,6 +171,14 @@ def par_checks(par: tuple[tunable.Tunable, ...], P: str) -> str:
         else:
             lines.append(f"    for (i = 0; i < {t.size}; ++i) {{ const {P}_real v = par->{t.name}[i]; "
                          f"ok = ok && {test}; }}")
+
+    def side(x: str | float) -> str:
+        return f"par->{x}" if isinstance(x, str) else c_literal(x)
+
+    for o in orders:
+        r = o.relation
+        lines.append(f"    ok = ok && ({side(o.lo)} {'<' if r.strict else '<='} {side(o.hi)}); "
+                     f"/* {r.lo} {'<' if r.strict else '<='} {r.hi}: {r.why} */")
     return "\n".join(lines)
 
 

@@ -28,7 +28,7 @@ from string import Template
 import casadi as ca
 
 from codegen import kernels
-from codegen.c_text import banner, c_double, c_field, c_ptr, par_checks, par_defaults
+from codegen.c_text import banner, c_double, c_field, c_ptr, finite_checks, par_checks, par_defaults
 from codegen.kernels import CASADI_OPTIONS, KernelInfo  # noqa: F401  (re-exported)
 from codegen.layout import Field, Layout, layout  # noqa: F401  (Layout re-exported)
 from codegen.summary import baked_parameters, summary_text
@@ -51,6 +51,7 @@ WRAPPER_BITS = (
     ("NULL_ARG", "a NULL argument: see the header's notes"),
     ("PARAM_INVALID", "a parameter is NaN, Inf or outside its range: rejected"),
     ("NOT_READY", "the state was not initialised by a successful init: 0 V"),
+    ("NONFINITE", "the new state or an output would be NaN or Inf: state kept, 0 V"),
 )
 # The library's exported names per prefix P: P_<name> (double) or P_f32_<name> (float).
 API_NAMES = ("params_default", "params_check", "init", "set_params", "step", "identify")
@@ -268,7 +269,7 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
     step_res += [f"    res[{1 + n_x + i}] = &out->{fl.name};" for i, fl in enumerate(lay.out[1:])]
     step_res += [f"    res[{1 + n_x + len(lay.out) - 1}] = &kernel_status;"]
     init_args = (args("meas->", lay.meas, 1) + args("ref->", lay.ref, 1 + n_m) + args("par->", lay.par, 1 + n_m + n_r))
-    init_res = [f"    res[{i}] = {c_ptr(f'state->x.{fl.name}', fl)};" for i, fl in enumerate(lay.x)]
+    init_res = [f"    res[{i}] = {c_ptr(f'x_next.{fl.name}', fl)};" for i, fl in enumerate(lay.x)]
     init_res += [f"    res[{n_x}] = &kernel_status;"]
     out_fields = ("\n".join(c_field(fl, f"{P}_real") for fl in lay.out)
                   + f"\n    {'uint32_t status;':<26} /* {PU}_STATUS_* bits, as returned */")
@@ -314,7 +315,9 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
         "OPS_FULL": str(code.ops_full),
         "MEAS_NAN": ", ".join(["NAN"] * n_m),
         "REF_NAN": ", ".join(["NAN"] * n_r),
-        "PAR_CHECKS": par_checks(tun, P),
+        "PAR_CHECKS": par_checks(tun, ctrl.orders, P),
+        "X_FINITE": finite_checks("x->", lay.x, P),
+        "RESULT_FINITE": finite_checks("x->", lay.x, P) + "\n" + finite_checks("out->", lay.out, P),
         "OUT_ZERO": "\n".join(f"    out->{fl.name} = 0.0;" for fl in lay.out[1:]),
         "STEP_ARGS": "\n".join(step_args),
         "STEP_RES": "\n".join(step_res),

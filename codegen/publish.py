@@ -75,7 +75,21 @@ FIGURES: dict[str, str] = {
 HAND_WRITTEN: tuple[str, ...] = (
     "specification.md",  # the specification this repository implements
     "valve-model.md",  # the servodistributor flow model (complements specification.md)
-    "guide.md",  # the user guide (the README's long form)
+    "guide.md",  # the user guide (the README's long form): its pages, in the order below
+    "getting_started.md",
+    "design.md",
+    "adapting.md",
+    "tuning.md",
+    "integrating.md",
+    "verification.md",
+    "reports.md",
+    "limitations.md",
+    "index.md",  # `make docs` (Sphinx): the start page, its configuration and the API reference
+    "conf.py",
+    "api.md",
+    "api/design.rst",
+    "api/codegen.rst",
+    "api/harness.rst",
 )
 
 

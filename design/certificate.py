@@ -1,6 +1,6 @@
 """Relative-degree certificate of the actuator.
 
-Three facts make the relative degree 3 over the operating domain:
+Three facts make the relative degree 3 over the operating domain ([1]_, [2]_, [3]_):
 
 1. :math:`L_g h \\equiv 0` and :math:`L_g L_f h \\equiv 0`, shown symbolically: the
    engine's expressions are the constant zero, for either sign of u.

@@ -1,8 +1,9 @@
 """The relative-degree certificate's report: its dataclasses and their readable text.
 
-:func:`design.certificate.certify` builds a :class:`Certificate`; :func:`format_certificate` prints
-it for ``make verify`` and the codegen report, :meth:`Certificate.as_json` serialises it. Units: Pa,
-m/s, m, Phi in (m/s^3)/V (shown in bar and mm by :func:`format_certificate`).
+:func:`design.certificate.certify` builds a :class:`Certificate` (the certificate of [1]_);
+:func:`format_certificate` prints it for ``make verify`` and the codegen report,
+:meth:`Certificate.as_json` serialises it. Units: Pa, m/s, m, Phi in (m/s^3)/V (shown in bar and mm by
+:func:`format_certificate`).
 
 References
 ----------

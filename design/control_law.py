@@ -73,6 +73,7 @@ class Controller:
     chain: nominal.Chain
     E_delta: np.ndarray
     tunables: tuple[tunable.Tunable, ...]
+    orders: tuple[tunable.Order, ...]
     par: np.ndarray
     init_p: ca.Function
     step_p: ca.Function
@@ -82,7 +83,8 @@ class Controller:
 
 def _tuned(params: Params, P: dict[str, ca.SX]) -> tuple[Any, Any, Any]:
     """(guard, recovery, estimator) settings with their tunable fields replaced by the ``par`` symbols."""
-    g = dataclasses.replace(params.guard, **{f.name: P["guard_" + f.name] for f in dataclasses.fields(params.guard)})
+    g = dataclasses.replace(params.guard, **{f.name: P["guard_" + f.name] for f in dataclasses.fields(params.guard)
+                                             if "guard_" + f.name in P})
     rp = dataclasses.replace(params.recovery, **{k[4:]: v for k, v in P.items() if k.startswith("rec_")})
     ep = dataclasses.replace(params.estimator, L=P["L"]) if "L" in P else params.estimator
     return g, rp, ep
@@ -331,6 +333,6 @@ def build(params: Params, kind: str = "proposed", strict: bool = False) -> Contr
     par = tunable.vector(params, kind)
     init_p, step_p = _init(params, kind), _step(params, kind, "full")
     return Controller(name=kind, init=_baked(init_p, par, "init"), step=_baked(step_p, par, "step"), chain=c,
-                      E_delta=nominal.delta_transition(c, cp.Ts), tunables=tunable.table(params, kind), par=par,
-                      init_p=init_p, step_p=step_p, plan_p=_step(params, kind, "plan"),
-                      verdict_p=_verdict(params, kind))
+                      E_delta=nominal.delta_transition(c, cp.Ts), tunables=tunable.table(params, kind),
+                      orders=tunable.orders(params, kind), par=par, init_p=init_p, step_p=step_p,
+                      plan_p=_step(params, kind, "plan"), verdict_p=_verdict(params, kind))

@@ -1,8 +1,8 @@
 """Interval forms and branch and bound: certified bounds of a scalar function over boxes.
 
-Built on the natural interval extension of :mod:`design.interval`: the mean-value form
+Built on the natural interval extension of :mod:`design.interval` [1]_: the mean-value form
 (:func:`mean_value_form`), their intersection (:func:`interval_bound`), the proof that f >= a bound
-by bisection (:func:`prove_lower_bound`) and the bracket L <= min f <= U of the minimum
+by bisection (:func:`prove_lower_bound`) [2]_ and the bracket L <= min f <= U of the minimum
 (:func:`bound_minimum`). Boxes are columns of (lo, hi) arrays, one row per scalar input, in each
 input's unit; bounds are in the unit of f (for Phi of the actuator: inputs p_N, p_P [Pa], v [m/s],
 y [m]; Phi in (m/s^3)/V).

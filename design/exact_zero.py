@@ -92,11 +92,11 @@ def zero_test(expr: ca.SX | ca.DM | float, x: ca.SX | None = None, *, points: in
     ``deg(a +- b) = (max(p_a + q_b, p_b + q_a), q_a + q_b)``, ``deg(a^n) = n deg a``
     (numerator and denominator swapped for n < 0).
     By Schwartz-Zippel, a nonzero polynomial of total degree p vanishes at a point
-    drawn uniformly from :math:`S^n` with probability at most p/|S|. Redrawing on a
+    drawn uniformly from :math:`S^n` with probability at most :math:`p/|S|`. Redrawing on a
     division by zero conditions on an event of probability at least
-    1 - D/|S|, D the summed numerator degrees of all divisors, so per point the
-    bound is p/(|S| - D) and over k independent points
-    :math:`(p/(|S| - D))^k`. |S| is :math:`2^{bits}` times the smallest power of
+    :math:`1 - D/|S|`, D the summed numerator degrees of all divisors, so per point the
+    bound is :math:`p/(|S| - D)` and over k independent points
+    :math:`(p/(|S| - D))^k`. :math:`|S|` is :math:`2^{bits}` times the smallest power of
     two >= max(1, p + D), so the per-point bound stays below about
     :math:`2^{1-bits}` whatever the degree.
 

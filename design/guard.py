@@ -54,12 +54,12 @@ def finite(v: ca.SX, limit: float = sys.float_info.max) -> ca.SX:
     v : casadi.SX
         The value to check (any unit).
     limit : float, optional
-        Bound on |v| in the unit of v; default the largest double, so only NaN and +/-Inf fail.
+        Bound on abs(v) in the unit of v; default the largest double, so only NaN and +/-Inf fail.
 
     Returns
     -------
     casadi.SX
-        1 where |v| <= limit, 0 otherwise (and for NaN).
+        1 where abs(v) <= limit, 0 otherwise (and for NaN).
     """
     # NaN fails every comparison, so this is false for NaN and +/-Inf; CasADi's
     # generated C keeps it (it folds x == x, not fabs(x) <= limit).

@@ -2,7 +2,7 @@
 
 An interval is a pair (lower, upper) of arrays, one entry per box, in the unit of the quantity it
 bounds; :func:`interval_eval` runs the CasADi algorithm of a Function instruction by instruction on
-such pairs, so its result bounds the function over every box. The interval forms and the branch and
+such pairs, so its result bounds the function over every box [1]_. The interval forms and the branch and
 bound built on it are in :mod:`design.enclosure`; the relative-degree certificate that uses both in
 :mod:`design.certificate`.
 
@@ -12,7 +12,7 @@ The enclosures hold for the real-valued function that the SX graph denotes
 (exact arithmetic on its double constants), not merely for its floating-point
 evaluation:
 
-* IEEE-754 ``+``, ``-``, ``*`` and ``/`` are correctly rounded: the computed
+* IEEE-754 ``+``, ``-``, ``*`` and ``/`` are correctly rounded [2]_: the computed
   value is the double nearest the exact one, so the exact value lies between
   the computed value's two neighbouring doubles. One :func:`numpy.nextafter`
   step outward (down for a lower end, up for an upper end) therefore bounds
@@ -34,7 +34,7 @@ References
 .. [1] R. E. Moore, R. B. Kearfott and M. J. Cloud, *Introduction to Interval Analysis*,
    SIAM, 2009 (interval arithmetic, natural interval extension, outward rounding).
 .. [2] IEEE Std 754-2019, *IEEE Standard for Floating-Point Arithmetic* (correct rounding of
-   +, -, *, /).
+   ``+``, ``-``, ``*``, ``/``).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Lie derivatives, relative degree and normal form of control-affine SISO systems.
 
-For :math:`\\dot x = f(x) + g(x) u + d(x) w`, :math:`y = h(x)`:
+For :math:`\\dot x = f(x) + g(x) u + d(x) w`, :math:`y = h(x)` ([1]_, [2]_):
 
 .. math::
 

@@ -1,6 +1,6 @@
 """Lie derivatives and the relative degree of a control-affine SISO system.
 
-For :math:`\\dot x = f(x) + g(x) u`, :math:`y = h(x)`:
+For :math:`\\dot x = f(x) + g(x) u`, :math:`y = h(x)` ([1]_, [2]_):
 
 .. math::
 

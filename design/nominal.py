@@ -1,6 +1,6 @@
 """Nominal control with predefined convergence time, paper eq. (14).
 
-On the chain of r integrators :math:`\\dot x_s = A x_s + B \\tilde u`:
+On the chain of r integrators :math:`\\dot x_s = A x_s + B \\tilde u` [1]_:
 
 .. math::
 
@@ -12,7 +12,7 @@ On the chain of r integrators :math:`\\dot x_s = A x_s + B \\tilde u`:
     \\delta(0) = -W(t_F)^{-1} e^{A_c t_F} x_s(0)
 
 W is the upper-right block of :math:`\\exp(H t_F)`, :math:`H = [[A_c, B B^T], [0, -A_c^T]]`
-(Van Loan): this continuous design reproduces the paper's table. The controller uses the
+(Van Loan [2]_): this continuous design reproduces the paper's table. The controller uses the
 sampled design (:func:`design.plan.plan_gain`), which meets x_s = 0 exactly at sample N under
 the zero-order hold and is written in delta(t_F), so that only stable matrices are raised to
 powers.

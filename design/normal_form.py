@@ -1,6 +1,6 @@
 """Normal form of a control-affine SISO system with an exogenous disturbance.
 
-For :math:`\\dot x = f(x) + g(x) u + d(x) w`, :math:`y = h(x)` of relative degree r:
+For :math:`\\dot x = f(x) + g(x) u + d(x) w`, :math:`y = h(x)` of relative degree r [1]_:
 
 .. math::
 
@@ -17,7 +17,7 @@ of chosen state components in the last differentiation, which moves the part of 
 that signal already contains out of :math:`\\Lambda`.
 
 Units: with h in [h] and u in [u], Psi and Lambda are in [h]/s^r, Phi in [h]/(s^r [u]); for the
-actuator (h = y, r = 3, u in V) m/s^3 and (m/s^3)/V, the paper's eq. (3).
+actuator (h = y, r = 3, u in V) m/s^3 and (m/s^3)/V, the paper's eq. (3) [2]_.
 
 References
 ----------

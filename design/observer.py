@@ -40,7 +40,7 @@ class GainCheck:
     k2 : float
         Gain k2, m/s^4.
     rho : float
-        Bound on |G B Lambda'|, m/s^4.
+        Bound on abs(G B Lambda'), m/s^4.
     k2_ok, k1_ok : bool
         k2 > rho; k1 > 1.4 sqrt(k2 + rho).
     k1_required : float
@@ -91,7 +91,7 @@ def check_gains(k1: float, k2: float, rho: float) -> GainCheck:
     k2 : float
         Gain k2, m/s^4, >= 0.
     rho : float
-        Bound on |G B Lambda'|, m/s^4, >= 0.
+        Bound on abs(G B Lambda'), m/s^4, >= 0.
 
     Returns
     -------
@@ -163,7 +163,7 @@ def design_gains(rho: float, margin: float = 1.5) -> tuple[float, float]:
     Parameters
     ----------
     rho : float
-        Bound on |G B Lambda'|, m/s^4, > 0.
+        Bound on abs(G B Lambda'), m/s^4, > 0.
     margin : float
         L / rho, >= 1 (dimensionless).
 
@@ -192,7 +192,7 @@ def design_gains(rho: float, margin: float = 1.5) -> tuple[float, float]:
 
 
 def measure_rho(t: np.ndarray, Lambda: np.ndarray) -> float:
-    """rho = max |dLambda/dt| along a sampled run [m/s^4] (central differences).
+    """rho = max abs(dLambda/dt) along a sampled run [m/s^4] (central differences).
 
     Parameters
     ----------
@@ -204,7 +204,7 @@ def measure_rho(t: np.ndarray, Lambda: np.ndarray) -> float:
     Returns
     -------
     float
-        max |dLambda/dt|, m/s^4.
+        max abs(dLambda/dt), m/s^4.
 
     Raises
     ------

@@ -20,6 +20,7 @@ from typing import Any
 
 from design.params_schema import (
     INF,
+    RELATIONS,
     T_F_VERIFIED,
     V0_LENGTH_STROKES,
     Certificate,
@@ -31,6 +32,7 @@ from design.params_schema import (
     Params,
     Plant,
     Recovery,
+    Relation,
     Residual,
     Sensors,
     Valve,
@@ -48,10 +50,13 @@ __all__ = [
     "Guard",
     "Params",
     "Plant",
+    "RELATIONS",
     "Recovery",
+    "Relation",
     "Residual",
     "Sensors",
     "Valve",
+    "field_value",
     "fit_of",
     "from_dict",
     "load",
@@ -113,6 +118,33 @@ def _build(cls: type, table: Any, prefix: str) -> Any:
     return cls(**kwargs)
 
 
+def field_value(p: Params, name: str) -> float:
+    """The value of a field named ``"section.field"`` (e.g. ``"guard.p_lo"``).
+
+    Parameters
+    ----------
+    p : Params
+        Loaded parameters.
+    name : str
+        Section and field, as in the parameter file.
+
+    Returns
+    -------
+    float
+        The field's value, in its unit (the schema's metadata).
+
+    Raises
+    ------
+    ValueError
+        If the section or the field does not exist.
+    """
+    section, _, key = name.partition(".")
+    obj = getattr(p, section, None)
+    if obj is None or not hasattr(obj, key):
+        raise ValueError(f"field {name!r}: not a section.field of the parameter file")
+    return float(getattr(obj, key))
+
+
 def _cross_checks(p: Params) -> None:
     """Relations between fields that no single range expresses."""
     d, pl, c, v = p.domain, p.plant, p.controller, p.valve
@@ -128,11 +160,16 @@ def _cross_checks(p: Params) -> None:
     if not d.y_max <= pl.y_stop < pl.V0 / pl.S:
         raise ValueError(f"plant.y_stop = {pl.y_stop!r} m: allowed range is [domain.y_max, plant.V0 / plant.S) "
                          f"= [{d.y_max:g}, {pl.V0 / pl.S:g})")
-    if not pl.y_stop < p.guard.y_abs < pl.V0 / pl.S:
-        raise ValueError(f"guard.y_abs = {p.guard.y_abs!r} m: allowed range is (plant.y_stop, plant.V0 / plant.S) "
-                         f"= ({pl.y_stop:g}, {pl.V0 / pl.S:g}): a carriage resting on an end stop must not be a fault")
-    if p.guard.p_lo >= p.guard.p_hi:
-        raise ValueError(f"guard.p_lo = {p.guard.p_lo!r} Pa: must be below guard.p_hi = {p.guard.p_hi!r} Pa")
+    if not p.guard.y_abs < pl.V0 / pl.S:
+        raise ValueError(f"guard.y_abs = {p.guard.y_abs!r} m: must be below plant.V0 / plant.S = {pl.V0 / pl.S:g} m "
+                         "(a chamber volume at or below 0)")
+    for rel in RELATIONS:
+        a, b = field_value(p, rel.lo), field_value(p, rel.hi)
+        if not rel.holds(a, b):
+            unit = next(f.metadata["unit"] for f in fields(getattr(p, rel.lo.split(".")[0]))
+                        if f.name == rel.lo.split(".")[1])
+            raise ValueError(f"{rel.lo} = {a!r} {unit}: must be {'below' if rel.strict else 'at most'} {rel.hi} = "
+                             f"{b!r} {unit} ({rel.why})")
     if v.p_a >= v.p_s:
         raise ValueError(f"valve.p_a = {v.p_a!r} Pa: must be below valve.p_s = {v.p_s!r} Pa")
     if not max(v.p_a, d.p_min) < v.p_s_min <= v.p_s:
@@ -160,15 +197,6 @@ def _cross_checks(p: Params) -> None:
         raise ValueError(f"certificate.phi_min = {p.certificate.phi_min!r} (m/s^3)/V: must be >= controller.phi_floor "
                          f"= {c.phi_floor!r} (m/s^3)/V, the smallest Phi the law divides by")
     rec = p.recovery
-    if rec.k_a <= rec.k_p:
-        raise ValueError(f"recovery.k_a = {rec.k_a!r} 1/s: must exceed recovery.k_p = {rec.k_p!r} 1/s "
-                         "(Routh: the recovery loop is unstable otherwise)")
-    if rec.v_lim >= d.v_max:
-        raise ValueError(f"recovery.v_lim = {rec.v_lim!r} m/s: allowed range is (0, domain.v_max = {d.v_max:g})")
-    if not p.guard.y_ref_abs < rec.y_contact <= pl.y_stop:
-        raise ValueError(f"recovery.y_contact = {rec.y_contact!r} m: allowed range is (guard.y_ref_abs, plant.y_stop] "
-                         f"= ({p.guard.y_ref_abs:g}, {pl.y_stop:g}]: tracking a legal reference must not read as "
-                         "contact, and the stop must")
     if not c.t_F_min <= rec.t_replan <= c.t_F_max:
         raise ValueError(f"recovery.t_replan = {rec.t_replan!r} s: allowed range is [controller.t_F_min, "
                          f"controller.t_F_max] = [{c.t_F_min:g}, {c.t_F_max:g}]")

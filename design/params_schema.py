@@ -3,7 +3,7 @@
 Each field is declared once with its unit, allowed range and meaning (:func:`_f`, :func:`_pos`,
 :func:`_choice`); :func:`_documented` writes the class's numpydoc Attributes section from that
 metadata, and :mod:`design.params` validates a file against it. Units are SI (the flow polynomials'
-argument is in bar).
+argument is in bar). The sections follow the specification [1]_ and the valve model [2]_.
 
 References
 ----------
@@ -281,6 +281,45 @@ class Fit:
     residual_psi_pos: Residual = field(metadata={"unit": "", "doc": "residual of the psi_pos fit"})
     residual_psi_neg: Residual = field(metadata={"unit": "", "doc": "residual of the psi_neg fit"})
     psi_positive_bar: tuple[float, float] = _f("bar", doc="pressure interval where both psi fits are positive")
+
+
+@dataclass(frozen=True)
+class Relation:
+    """An order between two fields that no single range expresses: ``lo < hi`` (``lo <= hi`` if not strict).
+
+    Declared once (:data:`RELATIONS`): the loader (:mod:`design.params`) checks it on the file, and where a
+    side is a run-time parameter (:mod:`design.tunable`) the generated ``P_params_check`` checks it in C.
+    """
+
+    lo: str  # "section.field"
+    hi: str
+    strict: bool
+    why: str
+
+    def holds(self, a: float, b: float) -> bool:
+        """Whether ``a`` (the value of :attr:`lo`) and ``b`` (of :attr:`hi`) are in order.
+
+        Parameters
+        ----------
+        a, b : float
+            The two fields' values, in their (common) unit.
+
+        Returns
+        -------
+        bool
+            ``a < b`` if :attr:`strict`, else ``a <= b``; False when either is NaN.
+        """
+        return a < b if self.strict else a <= b
+
+
+RELATIONS: tuple[Relation, ...] = (
+    Relation("guard.p_lo", "guard.p_hi", True, "an empty pressure band faults every sample"),
+    Relation("plant.y_stop", "guard.y_abs", True, "a carriage resting on an end stop must not be a fault"),
+    Relation("recovery.k_p", "recovery.k_a", True, "Routh: the recovery loop is unstable otherwise"),
+    Relation("recovery.v_lim", "domain.v_max", True, "the recovery's velocity command stays in the domain"),
+    Relation("guard.y_ref_abs", "recovery.y_contact", True, "tracking a legal reference must not read as contact"),
+    Relation("recovery.y_contact", "plant.y_stop", False, "resting on an end stop must read as contact"),
+)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The sampled predefined-time plan: delta(0) for a run-time horizon, as the embedded init computes it.
 
-The nominal loop of ``design.nominal`` sampled under the zero-order hold at Ts, and the plan that
+The nominal loop of ``design.nominal`` ([1]_, [2]_) sampled under the zero-order hold at Ts, and the plan that
 steers it to x_s = 0 exactly at sample N = round(t_F / Ts), written in delta(t_F) so that only
 stable matrices are raised to powers (binary powering: fixed ops, no branches but if_else). The
 arguments ``c``, ``t_F``, ``Ts`` and ``xs0`` mean what the module docstring of ``design.nominal``
@@ -65,7 +65,7 @@ def plan_gain(c: Chain, t_F: float, Ts: float) -> np.ndarray:
         \\quad \\delta(0) = -S^N G_N^{-1} A_{cl}^N x_0
 
     Every power is of a stable matrix, so this is well conditioned for any horizon; written
-    in delta(0) directly (the Gramian of the unstable delta) it loses e^{2 |lambda| t_F}, which
+    in delta(0) directly (the Gramian of the unstable delta) it loses e^{2 abs(lambda) t_F}, which
     for poles near 10 1/s and t_F = 3 s is the whole double mantissa. The terms are built by
     binary powering (:func:`plan_terms`), as the embedded init does.
 

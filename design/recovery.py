@@ -63,7 +63,7 @@ def recovery_control(rec: Recovery, xs: ca.SX) -> ca.SX:
 
 
 def in_exit_box(rec: Recovery, xs: ca.SX) -> ca.SX:
-    """1 where |sigma|, |sigma'|, |sigma''| are all below their exit bounds.
+    """1 where abs(sigma), abs(sigma'), abs(sigma'') are all below their exit bounds.
 
     Parameters
     ----------

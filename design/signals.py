@@ -38,7 +38,7 @@ STATUS_TF_CLAMP = 1 << 4    # init: t_F outside [t_F_min, t_F_max], clamped
 STATUS_MEAS_NONFINITE = 1 << 5  # a measurement is NaN or +/-Inf
 STATUS_PRESSURE_BAND = 1 << 6   # p_N or p_P outside [guard.p_lo, guard.p_hi] (includes <= 0)
 STATUS_STROKE = 1 << 7          # |y| > guard.y_abs: beyond the end stops (a chamber volume near or below 0)
-STATUS_MEAS_RANGE = 1 << 8      # |v| or |a| beyond guard.v_abs / guard.a_abs
+STATUS_MEAS_RANGE = 1 << 8      # |v| or |a| beyond guard.v_abs / guard.a_abs (measured v and a only)
 STATUS_REF_INVALID = 1 << 9     # a reference field is NaN/Inf or beyond guard's reference limits
 STATUS_REF_JUMP = 1 << 10       # y_ref moved more than guard.ref_jump from its prediction (law continues)
 STATUS_FALLBACK = 1 << 11       # output is the fallback 0 V; observer held (proposed: delta too), time advances

@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from design import estimator, nominal, plan
-from design.params import Controller, Guard, Params, Plant, Recovery
+from design.params import RELATIONS, Controller, Guard, Params, Plant, Recovery, Relation, field_value
 from design.plant import FRICTION_NAMES
 
 KINDS = ("proposed", "ism")
@@ -130,13 +130,141 @@ def table(params: Params, kind: str) -> tuple[Tunable, ...]:
     elif ek == "levant":
         m = next(f for f in fields(type(params.estimator)) if f.name == "L").metadata
         out += (Tunable("L", 1, m["unit"], m["lo"], m["hi"], m["lo_open"], "Levant differentiator's L"),)
-    out += _GUARD
+    # v_abs and a_abs bound measured v and a: with an estimator the step reads neither, so no limit applies.
+    out += tuple(t for t in _GUARD if ek == "measured" or t.name not in ("guard_v_abs", "guard_a_abs"))
     if kind == "proposed":
         out += _RECOVERY
     vp = params.valve
     supply = Tunable("p_s", 1, "Pa", vp.p_s_min, vp.p_s, False,
                      "supply pressure of the flow model, in the certified [valve.p_s_min, valve.p_s]")
     return out + _FRICTION + _OFFSETS + (supply,)
+
+
+@dataclass(frozen=True)
+class Order:
+    """A cross-field relation (:data:`design.params_schema.RELATIONS`) on the parameter struct.
+
+    Each side is an entry name of :func:`table` or a constant of the parameter file (a baked quantity,
+    e.g. ``plant.y_stop``); at least one side is an entry.
+    """
+
+    lo: str | float
+    hi: str | float
+    relation: Relation
+
+    def holds(self, value: dict[str, float]) -> bool:
+        """Whether the order holds for these entry values (name -> value; constants are held in the order).
+
+        Parameters
+        ----------
+        value : dict of str to float
+            Scalar entry name -> value, in the entry's unit.
+
+        Returns
+        -------
+        bool
+            The relation's test (False when a side is NaN).
+        """
+        def side(x: str | float) -> float:
+            return value[x] if isinstance(x, str) else x
+
+        return self.relation.holds(side(self.lo), side(self.hi))
+
+    def message(self, value: dict[str, float]) -> str:
+        """The ValueError text for a violation.
+
+        Parameters
+        ----------
+        value : dict of str to float
+            Scalar entry name -> value, as for :meth:`holds`.
+
+        Returns
+        -------
+        str
+            Both sides named with their values, and why the order matters.
+        """
+        def side(name: str, x: str | float) -> str:
+            return f"{x} = {value[x]!r}" if isinstance(x, str) else f"{name} = {x!r}"
+
+        r = self.relation
+        return (f"tunables: {side(r.lo, self.lo)} must be {'below' if r.strict else 'at most'} "
+                f"{side(r.hi, self.hi)} ({r.why})")
+
+
+def _entry_of(name: str) -> str | None:
+    """The entry a ``section.field`` becomes in the struct, or None for a quantity that is never tunable."""
+    section, _, key = name.partition(".")
+    if section == "guard":
+        return "guard_" + key
+    if section == "recovery":
+        return "rec_" + key
+    if section == "controller" or (section == "plant" and key in FRICTION_NAMES):
+        return key
+    return None
+
+
+def orders(params: Params, kind: str) -> tuple[Order, ...]:
+    """The relations of :data:`~design.params_schema.RELATIONS` that constrain controller ``kind``'s struct.
+
+    A relation applies when a side is an entry of :func:`table`; its other side is an entry or, for a
+    quantity that is never tunable, the parameter file's value. A relation on a tunable quantity this
+    controller does not have (the recovery law of [18]) does not apply.
+
+    Parameters
+    ----------
+    params : Params
+        Loaded parameters (the constants' values).
+    kind : str
+        "proposed" or "ism".
+
+    Returns
+    -------
+    tuple of Order
+        In :data:`~design.params_schema.RELATIONS` order.
+    """
+    names = {t.name for t in table(params, kind) if t.size == 1}
+    out = []
+    for rel in RELATIONS:
+        sides: list[str | float] = []
+        for q in (rel.lo, rel.hi):
+            e = _entry_of(q)
+            if e is None:
+                sides.append(field_value(params, q))
+            elif e in names:
+                sides.append(e)
+            else:
+                break
+        if len(sides) == 2 and any(isinstance(x, str) for x in sides):
+            out.append(Order(sides[0], sides[1], rel))
+    return tuple(out)
+
+
+def check_orders(entries: tuple[Tunable, ...], par: np.ndarray, orders_: tuple[Order, ...]) -> None:
+    """Raise if ``par`` breaks one of ``orders_`` (what the generated ``P_params_check`` tests in C).
+
+    Parameters
+    ----------
+    entries : tuple of Tunable
+        The struct's layout (:func:`table`).
+    par : numpy.ndarray
+        The values in struct order (:func:`vector`).
+    orders_ : tuple of Order
+        :func:`orders` of the same parameters and controller.
+
+    Raises
+    ------
+    ValueError
+        Naming both sides of the first relation that does not hold, with their values.
+    """
+    value: dict[str, float] = {}
+    i = 0
+    for t in entries:
+        if t.size == 1:
+            value[t.name] = float(par[i])
+        i += t.size
+    for o in orders_:
+        if not o.holds(value):
+            raise ValueError(o.message(value))
 
 
 def values(params: Params, kind: str) -> dict[str, np.ndarray]:
@@ -218,8 +346,10 @@ def vector(params: Params, kind: str) -> np.ndarray:
     return np.concatenate([values(params, kind)[t.name] for t in table(params, kind)])
 
 
-def replaced(entries: tuple[Tunable, ...], par: np.ndarray, new: dict[str, float]) -> np.ndarray:
-    """``par`` with scalar entries replaced by name, each value checked against its range.
+def replaced(entries: tuple[Tunable, ...], par: np.ndarray, new: dict[str, float],
+             orders_: tuple[Order, ...]) -> np.ndarray:
+    """``par`` with scalar entries replaced by name, each value checked against its range and the
+    result against the cross-field ``orders_`` (the checks of the generated ``P_params_check``).
 
     Parameters
     ----------
@@ -229,6 +359,8 @@ def replaced(entries: tuple[Tunable, ...], par: np.ndarray, new: dict[str, float
         The values in struct order (:func:`vector`).
     new : dict of str to float
         Name -> value, in the entry's unit (``Tunable.unit``).
+    orders_ : tuple of Order
+        :func:`orders` of the same parameters and controller.
 
     Returns
     -------
@@ -238,7 +370,7 @@ def replaced(entries: tuple[Tunable, ...], par: np.ndarray, new: dict[str, float
     Raises
     ------
     ValueError
-        For an unknown or non-scalar name, or a value outside the entry's range.
+        For an unknown or non-scalar name, a value outside the entry's range, or a broken order.
     """
     out = np.array(par, dtype=float)
     offset: dict[str, tuple[int, Tunable]] = {}
@@ -257,6 +389,7 @@ def replaced(entries: tuple[Tunable, ...], par: np.ndarray, new: dict[str, float
             raise ValueError(f"tunables[{name!r}] = {value!r} {t.unit}: allowed range is "
                              f"{'(' if t.lo_open else '['}{t.lo:g}, {t.hi:g}]")
         out[j] = float(value)
+    check_orders(entries, out, orders_)
     return out
 
 

@@ -1,7 +1,7 @@
 """Servodistributor flow: the ISO 6358 bench valve and its polynomial fit.
 
-The bench valve is the simulated truth. The controller's model is the
-5th-order polynomial fit of its static characteristic (valve-model.md):
+The bench valve [1]_ is the simulated truth. The controller's model is the
+5th-order polynomial fit of its static characteristic (valve-model.md [2]_):
 
 .. math::
 

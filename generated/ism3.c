@@ -26,9 +26,9 @@
 #endif
 
 /* Kernel arguments: one pointer per struct field, in the kernels' input order. */
-#define ISM3_NARG 49
+#define ISM3_NARG 47
 #define ISM3_NRES 27
-#define ISM3_INIT_NARG 36
+#define ISM3_INIT_NARG 34
 #define ISM3_INIT_NRES 15
 
 const ism3_params ism3_params_default = {
@@ -43,8 +43,6 @@ const ism3_params ism3_params_default = {
     30000.0, /* guard_p_lo */
     900000.0, /* guard_p_hi */
     0.075, /* guard_y_abs */
-    5.0, /* guard_v_abs */
-    2000.0, /* guard_a_abs */
     0.072, /* guard_y_ref_abs */
     5.0, /* guard_dy_ref_abs */
     500.0, /* guard_ddy_ref_abs */
@@ -84,8 +82,6 @@ uint32_t ism3_params_check(const ism3_params *par)
     { const ism3_real v = par->guard_p_lo; ok = ok && ism3_finite(v) && (v > 0.0); }
     { const ism3_real v = par->guard_p_hi; ok = ok && ism3_finite(v) && (v > 0.0); }
     { const ism3_real v = par->guard_y_abs; ok = ok && ism3_finite(v) && (v > 0.0); }
-    { const ism3_real v = par->guard_v_abs; ok = ok && ism3_finite(v) && (v > 0.0); }
-    { const ism3_real v = par->guard_a_abs; ok = ok && ism3_finite(v) && (v > 0.0); }
     { const ism3_real v = par->guard_y_ref_abs; ok = ok && ism3_finite(v) && (v > 0.0); }
     { const ism3_real v = par->guard_dy_ref_abs; ok = ok && ism3_finite(v) && (v > 0.0); }
     { const ism3_real v = par->guard_ddy_ref_abs; ok = ok && ism3_finite(v) && (v > 0.0); }
@@ -99,8 +95,70 @@ uint32_t ism3_params_check(const ism3_params *par)
     { const ism3_real v = par->p_N_offset; ok = ok && ism3_finite(v) && (v >= -100000.0) && (v <= 100000.0); }
     { const ism3_real v = par->p_P_offset; ok = ok && ism3_finite(v) && (v >= -100000.0) && (v <= 100000.0); }
     { const ism3_real v = par->p_s; ok = ok && ism3_finite(v) && (v >= 500000.0) && (v <= 700000.0); }
+    ok = ok && (par->guard_p_lo < par->guard_p_hi); /* guard.p_lo < guard.p_hi: an empty pressure band faults every sample */
+    ok = ok && (0.074 < par->guard_y_abs); /* plant.y_stop < guard.y_abs: a carriage resting on an end stop must not be a fault */
     (void)i;
     return ok ? 0u : ISM3_STATUS_PARAM_INVALID;
+}
+
+/* Whether the kernel's new state, outputs and status are all finite (and the status a bit sum). */
+static bool ism3_result_finite(const ism3_x *x, const ism3_output *out, ism3_real kernel_status)
+{
+    bool ok = (kernel_status >= 0.0) && (kernel_status <= (ism3_real)ISM3_STATUS_KERNEL_MASK);
+    int i;
+
+    ok = ok && ism3_finite(x->k);
+    for (i = 0; i < 3; ++i) { ok = ok && ism3_finite(x->delta[i]); }
+    ok = ok && ism3_finite(x->s_mem);
+    ok = ok && ism3_finite(x->v1);
+    ok = ok && ism3_finite(x->u_prev);
+    ok = ok && ism3_finite(x->N_F);
+    ok = ok && ism3_finite(x->z_prev);
+    ok = ok && ism3_finite(x->y_ref_prev);
+    ok = ok && ism3_finite(x->mode);
+    ok = ok && ism3_finite(x->y_hat);
+    ok = ok && ism3_finite(x->v_hat);
+    ok = ok && ism3_finite(x->a_hat);
+    ok = ok && ism3_finite(x->w_hat);
+    ok = ok && ism3_finite(x->dw_hat);
+    ok = ok && ism3_finite(out->u);
+    ok = ok && ism3_finite(out->sigma);
+    ok = ok && ism3_finite(out->dsigma);
+    ok = ok && ism3_finite(out->ddsigma);
+    ok = ok && ism3_finite(out->e);
+    ok = ok && ism3_finite(out->z);
+    ok = ok && ism3_finite(out->u_n);
+    ok = ok && ism3_finite(out->u_d);
+    ok = ok && ism3_finite(out->Phi);
+    ok = ok && ism3_finite(out->Psi);
+    ok = ok && ism3_finite(out->u_tilde);
+    ok = ok && ism3_finite(out->u_raw);
+    (void)i;
+    return ok;
+}
+
+/* The same for init's state and status. */
+static bool ism3_init_finite(const ism3_x *x, ism3_real kernel_status)
+{
+    bool ok = (kernel_status >= 0.0) && (kernel_status <= (ism3_real)ISM3_STATUS_KERNEL_MASK);
+    int i;
+
+    ok = ok && ism3_finite(x->k);
+    for (i = 0; i < 3; ++i) { ok = ok && ism3_finite(x->delta[i]); }
+    ok = ok && ism3_finite(x->s_mem);
+    ok = ok && ism3_finite(x->v1);
+    ok = ok && ism3_finite(x->u_prev);
+    ok = ok && ism3_finite(x->N_F);
+    ok = ok && ism3_finite(x->z_prev);
+    ok = ok && ism3_finite(x->y_ref_prev);
+    ok = ok && ism3_finite(x->mode);
+    ok = ok && ism3_finite(x->y_hat);
+    ok = ok && ism3_finite(x->v_hat);
+    ok = ok && ism3_finite(x->a_hat);
+    ok = ok && ism3_finite(x->w_hat);
+    ok = ok && ism3_finite(x->dw_hat);
+    (void)i;
+    return ok;
 }
 
 static void ism3_output_zero(ism3_output *out, uint32_t status)
@@ -125,6 +183,7 @@ uint32_t ism3_init(ism3_state *state, const ism3_params *par, ism3_real t_F, con
 {
     const ism3_real *arg[ISM3_INIT_NARG];
     ism3_real *res[ISM3_INIT_NRES];
+    ism3_x x_next;
     ism3_real kernel_status = 0.0;
     uint32_t status;
 
@@ -160,37 +219,39 @@ uint32_t ism3_init(ism3_state *state, const ism3_params *par, ism3_real t_F, con
     arg[18] = &par->guard_p_lo;
     arg[19] = &par->guard_p_hi;
     arg[20] = &par->guard_y_abs;
-    arg[21] = &par->guard_v_abs;
-    arg[22] = &par->guard_a_abs;
-    arg[23] = &par->guard_y_ref_abs;
-    arg[24] = &par->guard_dy_ref_abs;
-    arg[25] = &par->guard_ddy_ref_abs;
-    arg[26] = &par->guard_dddy_ref_abs;
-    arg[27] = &par->guard_ref_jump;
-    arg[28] = &par->b_v;
-    arg[29] = &par->F_c;
-    arg[30] = &par->F_s;
-    arg[31] = &par->v_s;
-    arg[32] = &par->v_w;
-    arg[33] = &par->p_N_offset;
-    arg[34] = &par->p_P_offset;
-    arg[35] = &par->p_s;
-    res[0] = &state->x.k;
-    res[1] = state->x.delta;
-    res[2] = &state->x.s_mem;
-    res[3] = &state->x.v1;
-    res[4] = &state->x.u_prev;
-    res[5] = &state->x.N_F;
-    res[6] = &state->x.z_prev;
-    res[7] = &state->x.y_ref_prev;
-    res[8] = &state->x.mode;
-    res[9] = &state->x.y_hat;
-    res[10] = &state->x.v_hat;
-    res[11] = &state->x.a_hat;
-    res[12] = &state->x.w_hat;
-    res[13] = &state->x.dw_hat;
+    arg[21] = &par->guard_y_ref_abs;
+    arg[22] = &par->guard_dy_ref_abs;
+    arg[23] = &par->guard_ddy_ref_abs;
+    arg[24] = &par->guard_dddy_ref_abs;
+    arg[25] = &par->guard_ref_jump;
+    arg[26] = &par->b_v;
+    arg[27] = &par->F_c;
+    arg[28] = &par->F_s;
+    arg[29] = &par->v_s;
+    arg[30] = &par->v_w;
+    arg[31] = &par->p_N_offset;
+    arg[32] = &par->p_P_offset;
+    arg[33] = &par->p_s;
+    res[0] = &x_next.k;
+    res[1] = x_next.delta;
+    res[2] = &x_next.s_mem;
+    res[3] = &x_next.v1;
+    res[4] = &x_next.u_prev;
+    res[5] = &x_next.N_F;
+    res[6] = &x_next.z_prev;
+    res[7] = &x_next.y_ref_prev;
+    res[8] = &x_next.mode;
+    res[9] = &x_next.y_hat;
+    res[10] = &x_next.v_hat;
+    res[11] = &x_next.a_hat;
+    res[12] = &x_next.w_hat;
+    res[13] = &x_next.dw_hat;
     res[14] = &kernel_status;
     (void)ism3_cs_init(arg, res, 0, 0, 0); /* an SX kernel always returns 0 */
+    if (!ism3_init_finite(&x_next, kernel_status)) {
+        return ISM3_STATUS_NONFINITE;
+    }
+    state->x = x_next;
     state->par = par;
     state->ready = ISM3_READY;
     return (uint32_t)kernel_status; /* a sum of distinct bits: exact in the real type */
@@ -279,21 +340,19 @@ uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref
     arg[31] = &par->guard_p_lo;
     arg[32] = &par->guard_p_hi;
     arg[33] = &par->guard_y_abs;
-    arg[34] = &par->guard_v_abs;
-    arg[35] = &par->guard_a_abs;
-    arg[36] = &par->guard_y_ref_abs;
-    arg[37] = &par->guard_dy_ref_abs;
-    arg[38] = &par->guard_ddy_ref_abs;
-    arg[39] = &par->guard_dddy_ref_abs;
-    arg[40] = &par->guard_ref_jump;
-    arg[41] = &par->b_v;
-    arg[42] = &par->F_c;
-    arg[43] = &par->F_s;
-    arg[44] = &par->v_s;
-    arg[45] = &par->v_w;
-    arg[46] = &par->p_N_offset;
-    arg[47] = &par->p_P_offset;
-    arg[48] = &par->p_s;
+    arg[34] = &par->guard_y_ref_abs;
+    arg[35] = &par->guard_dy_ref_abs;
+    arg[36] = &par->guard_ddy_ref_abs;
+    arg[37] = &par->guard_dddy_ref_abs;
+    arg[38] = &par->guard_ref_jump;
+    arg[39] = &par->b_v;
+    arg[40] = &par->F_c;
+    arg[41] = &par->F_s;
+    arg[42] = &par->v_s;
+    arg[43] = &par->v_w;
+    arg[44] = &par->p_N_offset;
+    arg[45] = &par->p_P_offset;
+    arg[46] = &par->p_s;
     /* The verdict picks the kernel: the normal path's omits the guard's stand-ins, the
      * fallback, the recovery law and the contact handling, which the full one adds. */
     res[0] = &normal;
@@ -329,6 +388,11 @@ uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref
         (void)ism3_cs_plan(arg, res, 0, 0, 0);
     } else {
         (void)ism3_cs_full(arg, res, 0, 0, 0);
+    }
+    if (!ism3_result_finite(&x_next, out, kernel_status)) {
+        status |= ISM3_STATUS_NONFINITE;
+        ism3_output_zero(out, status);
+        return status;
     }
     state->x = x_next; /* not written in place: the kernel reads the state while it writes */
     status |= (uint32_t)kernel_status;

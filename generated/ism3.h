@@ -23,9 +23,14 @@
  *
  * NULL arguments are defined: ISM3_STATUS_NULL_ARG is set and nothing crashes. A NULL
  * meas or ref is a missing sample (the fallback: 0 V, state held as on a bad
- * measurement); a NULL state or out, or a NULL argument of init or set_params,
- * changes no state. A state that init has not accepted gives 0 V and
- * ISM3_STATUS_NOT_READY.
+ * measurement); a NULL state or out, or a NULL argument of set_params, changes no
+ * state. Init with a NULL argument, or any other fault of the wrapper, leaves the state
+ * not ready. A state that init has not accepted gives 0 V and ISM3_STATUS_NOT_READY.
+ *
+ * A step whose new state or outputs would be NaN or Inf (parameters that pass the range
+ * checks can still make the loop diverge) keeps the old state, outputs 0 V and sets
+ * ISM3_STATUS_NONFINITE; init then leaves the state not ready. The kept state gives the
+ * same result on the next sample, so the fault holds until set_params or init.
  *
  * All quantities are SI; units are given next to every field.
  */
@@ -60,7 +65,7 @@ typedef double ism3_real;
 #define ISM3_STATUS_MEAS_NONFINITE   UINT32_C(0x00020) /* a measurement is NaN or +/-Inf */
 #define ISM3_STATUS_PRESSURE_BAND    UINT32_C(0x00040) /* p_N or p_P outside [guard.p_lo, guard.p_hi] (includes <= 0) */
 #define ISM3_STATUS_STROKE           UINT32_C(0x00080) /* |y| > guard.y_abs: beyond the end stops (a chamber volume near or below 0) */
-#define ISM3_STATUS_MEAS_RANGE       UINT32_C(0x00100) /* |v| or |a| beyond guard.v_abs / guard.a_abs */
+#define ISM3_STATUS_MEAS_RANGE       UINT32_C(0x00100) /* |v| or |a| beyond guard.v_abs / guard.a_abs (measured v and a only) */
 #define ISM3_STATUS_REF_INVALID      UINT32_C(0x00200) /* a reference field is NaN/Inf or beyond guard's reference limits */
 #define ISM3_STATUS_REF_JUMP         UINT32_C(0x00400) /* y_ref moved more than guard.ref_jump from its prediction (law continues) */
 #define ISM3_STATUS_FALLBACK         UINT32_C(0x00800) /* output is the fallback 0 V; observer held (proposed: delta too), time advances */
@@ -70,8 +75,9 @@ typedef double ism3_real;
 #define ISM3_STATUS_NULL_ARG         UINT32_C(0x08000) /* a NULL argument: see the header's notes */
 #define ISM3_STATUS_PARAM_INVALID    UINT32_C(0x10000) /* a parameter is NaN, Inf or outside its range: rejected */
 #define ISM3_STATUS_NOT_READY        UINT32_C(0x20000) /* the state was not initialised by a successful init: 0 V */
+#define ISM3_STATUS_NONFINITE        UINT32_C(0x40000) /* the new state or an output would be NaN or Inf: state kept, 0 V */
 #define ISM3_STATUS_KERNEL_MASK UINT32_C(0x07fff)
-#define ISM3_STATUS_FAULT_MASK UINT32_C(0x383e0)
+#define ISM3_STATUS_FAULT_MASK UINT32_C(0x783e0)
 #define ISM3_STATUS_INFO_MASK UINT32_C(0x07c1f)
 
 /* Constants baked in at code generation (from design/actuator.toml). */
@@ -133,8 +139,6 @@ typedef struct {
     ism3_real guard_p_lo;      /* Pa: guard limit (design.control_law.validate) */
     ism3_real guard_p_hi;      /* Pa: guard limit (design.control_law.validate) */
     ism3_real guard_y_abs;     /* m: guard limit (design.control_law.validate) */
-    ism3_real guard_v_abs;     /* m/s: guard limit (design.control_law.validate) */
-    ism3_real guard_a_abs;     /* m/s^2: guard limit (design.control_law.validate) */
     ism3_real guard_y_ref_abs; /* m: guard limit (design.control_law.validate) */
     ism3_real guard_dy_ref_abs; /* m/s: guard limit (design.control_law.validate) */
     ism3_real guard_ddy_ref_abs; /* m/s^2: guard limit (design.control_law.validate) */
@@ -189,7 +193,8 @@ typedef struct {               /* strings inline, not pointers: the object stays
 
 extern const ism3_params ism3_params_default;
 
-/* 0, or ISM3_STATUS_PARAM_INVALID when a field is NaN, Inf or outside its range (ISM3_STATUS_NULL_ARG: NULL). */
+/* 0, or ISM3_STATUS_PARAM_INVALID when a field is NaN, Inf or outside its range, or two fields are out of
+ * their order (guard band, recovery gains, ...: the parameter file's cross-field checks); NULL: ISM3_STATUS_NULL_ARG. */
 uint32_t ism3_params_check(const ism3_params *par);
 
 /* Initialise the state from the first measurement, the parameters and the predefined
@@ -202,7 +207,7 @@ uint32_t ism3_init(ism3_state *state, const ism3_params *par, ism3_real t_F, con
 uint32_t ism3_set_params(ism3_state *state, const ism3_params *par);
 
 /* One control sample: computes out->u [V] and the diagnostics, advances the state
- * by ISM3_TS. Returns the status word (also in out->status). */
+ * by ISM3_TS (not with ISM3_STATUS_NONFINITE). Returns the status word (also in out->status). */
 uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref, ism3_output *out);
 
 /* Generator, CasADi version and parameter digest of this code. */

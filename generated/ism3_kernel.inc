@@ -99,7 +99,7 @@ static const casadi_int casadi_s1[3] = {3, 1, 1};
 static const casadi_int casadi_s2[3] = {9, 1, 1};
 static const casadi_int casadi_s3[3] = {5, 1, 1};
 
-/* ism3_cs_init:(t_t_F,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,status_status) */
+/* ism3_cs_init:(t_t_F,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,status_status) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -5726,21 +5726,21 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a161=(!a161);
   a154=arg[6]? arg[6][0] : 0;
   a018=casadi_fabs(a154);
-  a374=arg[23]? arg[23][0] : 0;
+  a374=arg[21]? arg[21][0] : 0;
   a018=(a018<=a374);
   a374=arg[7]? arg[7][0] : 0;
   a356=casadi_fabs(a374);
-  a131=arg[24]? arg[24][0] : 0;
+  a131=arg[22]? arg[22][0] : 0;
   a356=(a356<=a131);
   a018=(a018&&a356);
   a356=arg[8]? arg[8][0] : 0;
   a131=casadi_fabs(a356);
-  a141=arg[25]? arg[25][0] : 0;
+  a141=arg[23]? arg[23][0] : 0;
   a131=(a131<=a141);
   a018=(a018&&a131);
   a131=arg[9]? arg[9][0] : 0;
   a131=casadi_fabs(a131);
-  a141=arg[26]? arg[26][0] : 0;
+  a141=arg[24]? arg[24][0] : 0;
   a131=(a131<=a141);
   a018=(a018&&a131);
   a161=(a161&&a018);
@@ -6078,7 +6078,7 @@ CASADI_SYMBOL_EXPORT void ism3_cs_init_incref(void) {
 CASADI_SYMBOL_EXPORT void ism3_cs_init_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ism3_cs_init_n_in(void) { return 36;}
+CASADI_SYMBOL_EXPORT casadi_int ism3_cs_init_n_in(void) { return 34;}
 
 CASADI_SYMBOL_EXPORT casadi_int ism3_cs_init_n_out(void) { return 15;}
 
@@ -6111,21 +6111,19 @@ CASADI_SYMBOL_EXPORT const char* ism3_cs_init_name_in(casadi_int i) {
     case 18: return "p_guard_p_lo";
     case 19: return "p_guard_p_hi";
     case 20: return "p_guard_y_abs";
-    case 21: return "p_guard_v_abs";
-    case 22: return "p_guard_a_abs";
-    case 23: return "p_guard_y_ref_abs";
-    case 24: return "p_guard_dy_ref_abs";
-    case 25: return "p_guard_ddy_ref_abs";
-    case 26: return "p_guard_dddy_ref_abs";
-    case 27: return "p_guard_ref_jump";
-    case 28: return "p_b_v";
-    case 29: return "p_F_c";
-    case 30: return "p_F_s";
-    case 31: return "p_v_s";
-    case 32: return "p_v_w";
-    case 33: return "p_p_N_offset";
-    case 34: return "p_p_P_offset";
-    case 35: return "p_p_s";
+    case 21: return "p_guard_y_ref_abs";
+    case 22: return "p_guard_dy_ref_abs";
+    case 23: return "p_guard_ddy_ref_abs";
+    case 24: return "p_guard_dddy_ref_abs";
+    case 25: return "p_guard_ref_jump";
+    case 26: return "p_b_v";
+    case 27: return "p_F_c";
+    case 28: return "p_F_s";
+    case 29: return "p_v_s";
+    case 30: return "p_v_w";
+    case 31: return "p_p_N_offset";
+    case 32: return "p_p_P_offset";
+    case 33: return "p_p_s";
     default: return 0;
   }
 }
@@ -6187,8 +6185,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_init_sparsity_in(casadi_int i) {
     case 31: return casadi_s0;
     case 32: return casadi_s0;
     case 33: return casadi_s0;
-    case 34: return casadi_s0;
-    case 35: return casadi_s0;
     default: return 0;
   }
 }
@@ -6215,7 +6211,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_init_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 36;
+  if (sz_arg) *sz_arg = 34;
   if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -6223,14 +6219,14 @@ CASADI_SYMBOL_EXPORT int ism3_cs_init_work(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 36*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 34*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* ism3_cs_verdict:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(normal_normal) */
+/* ism3_cs_verdict:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(normal_normal) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[14]? arg[14][0] : 0;
@@ -6267,21 +6263,21 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a1=(!a1);
   a4=arg[19]? arg[19][0] : 0;
   a4=casadi_fabs(a4);
-  a2=arg[36]? arg[36][0] : 0;
+  a2=arg[34]? arg[34][0] : 0;
   a4=(a4<=a2);
   a2=arg[20]? arg[20][0] : 0;
   a2=casadi_fabs(a2);
-  a5=arg[37]? arg[37][0] : 0;
+  a5=arg[35]? arg[35][0] : 0;
   a2=(a2<=a5);
   a4=(a4&&a2);
   a2=arg[21]? arg[21][0] : 0;
   a2=casadi_fabs(a2);
-  a5=arg[38]? arg[38][0] : 0;
+  a5=arg[36]? arg[36][0] : 0;
   a2=(a2<=a5);
   a4=(a4&&a2);
   a2=arg[22]? arg[22][0] : 0;
   a2=casadi_fabs(a2);
-  a5=arg[39]? arg[39][0] : 0;
+  a5=arg[37]? arg[37][0] : 0;
   a2=(a2<=a5);
   a4=(a4&&a2);
   a1=(a1&&a4);
@@ -6312,7 +6308,7 @@ CASADI_SYMBOL_EXPORT void ism3_cs_verdict_incref(void) {
 CASADI_SYMBOL_EXPORT void ism3_cs_verdict_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ism3_cs_verdict_n_in(void) { return 49;}
+CASADI_SYMBOL_EXPORT casadi_int ism3_cs_verdict_n_in(void) { return 47;}
 
 CASADI_SYMBOL_EXPORT casadi_int ism3_cs_verdict_n_out(void) { return 1;}
 
@@ -6358,21 +6354,19 @@ CASADI_SYMBOL_EXPORT const char* ism3_cs_verdict_name_in(casadi_int i) {
     case 31: return "p_guard_p_lo";
     case 32: return "p_guard_p_hi";
     case 33: return "p_guard_y_abs";
-    case 34: return "p_guard_v_abs";
-    case 35: return "p_guard_a_abs";
-    case 36: return "p_guard_y_ref_abs";
-    case 37: return "p_guard_dy_ref_abs";
-    case 38: return "p_guard_ddy_ref_abs";
-    case 39: return "p_guard_dddy_ref_abs";
-    case 40: return "p_guard_ref_jump";
-    case 41: return "p_b_v";
-    case 42: return "p_F_c";
-    case 43: return "p_F_s";
-    case 44: return "p_v_s";
-    case 45: return "p_v_w";
-    case 46: return "p_p_N_offset";
-    case 47: return "p_p_P_offset";
-    case 48: return "p_p_s";
+    case 34: return "p_guard_y_ref_abs";
+    case 35: return "p_guard_dy_ref_abs";
+    case 36: return "p_guard_ddy_ref_abs";
+    case 37: return "p_guard_dddy_ref_abs";
+    case 38: return "p_guard_ref_jump";
+    case 39: return "p_b_v";
+    case 40: return "p_F_c";
+    case 41: return "p_F_s";
+    case 42: return "p_v_s";
+    case 43: return "p_v_w";
+    case 44: return "p_p_N_offset";
+    case 45: return "p_p_P_offset";
+    case 46: return "p_p_s";
     default: return 0;
   }
 }
@@ -6433,8 +6427,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_verdict_sparsity_in(casadi_int i)
     case 44: return casadi_s0;
     case 45: return casadi_s0;
     case 46: return casadi_s0;
-    case 47: return casadi_s0;
-    case 48: return casadi_s0;
     default: return 0;
   }
 }
@@ -6447,7 +6439,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_verdict_sparsity_out(casadi_int i
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_verdict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49;
+  if (sz_arg) *sz_arg = 47;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -6455,14 +6447,14 @@ CASADI_SYMBOL_EXPORT int ism3_cs_verdict_work(casadi_int *sz_arg, casadi_int* sz
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_verdict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 47*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* ism3_cs_plan:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
+/* ism3_cs_plan:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6525,12 +6517,12 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a28=(a20/a27);
   a29=-2.7806950472848571e-07;
   a30=arg[14]? arg[14][0] : 0;
-  a31=arg[46]? arg[46][0] : 0;
+  a31=arg[44]? arg[44][0] : 0;
   a30=(a30-a31);
   a31=100000.;
   a30=casadi_fmax(a30,a31);
   a32=700000.;
-  a33=arg[48]? arg[48][0] : 0;
+  a33=arg[46]? arg[46][0] : 0;
   a34=casadi_fmin(a32,a33);
   a30=casadi_fmin(a30,a34);
   a35=(a30/a31);
@@ -6593,7 +6585,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a21=(a21+a26);
   a20=(a20/a21);
   a26=arg[15]? arg[15][0] : 0;
-  a52=arg[47]? arg[47][0] : 0;
+  a52=arg[45]? arg[45][0] : 0;
   a26=(a26-a52);
   a26=casadi_fmax(a26,a31);
   a26=casadi_fmin(a26,a34);
@@ -6640,11 +6632,11 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=(a20*a29);
   a26=(a51*a26);
   a50=(a50+a26);
-  a26=arg[42]? arg[42][0] : 0;
-  a42=arg[43]? arg[43][0] : 0;
+  a26=arg[40]? arg[40][0] : 0;
+  a42=arg[41]? arg[41][0] : 0;
   a42=(a42-a26);
   a43=1.;
-  a33=arg[44]? arg[44][0] : 0;
+  a33=arg[42]? arg[42][0] : 0;
   a48=(a11/a33);
   a47=casadi_sq(a48);
   a47=(a43+a47);
@@ -6652,7 +6644,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=(a26+a42);
   a46=-2.9411764705882354e-01;
   a45=casadi_sq(a11);
-  a32=arg[45]? arg[45][0] : 0;
+  a32=arg[43]? arg[43][0] : 0;
   a32=casadi_sq(a32);
   a45=(a45+a32);
   a45=sqrt(a45);
@@ -6674,7 +6666,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a54=(a48*a53);
   a54=(a54/a33);
   a41=(a41-a54);
-  a54=arg[41]? arg[41][0] : 0;
+  a54=arg[39]? arg[39][0] : 0;
   a54=(a46*a54);
   a41=(a41+a54);
   a54=(a41*a14);
@@ -6974,7 +6966,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=8.;
   a34=(a34?a00:0);
   a35=(a35+a34);
-  a34=arg[40]? arg[40][0] : 0;
+  a34=arg[38]? arg[38][0] : 0;
   a00=arg[7]? arg[7][0] : 0;
   a07=(a07-a00);
   a10=(a10*a12);
@@ -7005,7 +6997,7 @@ CASADI_SYMBOL_EXPORT void ism3_cs_plan_incref(void) {
 CASADI_SYMBOL_EXPORT void ism3_cs_plan_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ism3_cs_plan_n_in(void) { return 49;}
+CASADI_SYMBOL_EXPORT casadi_int ism3_cs_plan_n_in(void) { return 47;}
 
 CASADI_SYMBOL_EXPORT casadi_int ism3_cs_plan_n_out(void) { return 27;}
 
@@ -7051,21 +7043,19 @@ CASADI_SYMBOL_EXPORT const char* ism3_cs_plan_name_in(casadi_int i) {
     case 31: return "p_guard_p_lo";
     case 32: return "p_guard_p_hi";
     case 33: return "p_guard_y_abs";
-    case 34: return "p_guard_v_abs";
-    case 35: return "p_guard_a_abs";
-    case 36: return "p_guard_y_ref_abs";
-    case 37: return "p_guard_dy_ref_abs";
-    case 38: return "p_guard_ddy_ref_abs";
-    case 39: return "p_guard_dddy_ref_abs";
-    case 40: return "p_guard_ref_jump";
-    case 41: return "p_b_v";
-    case 42: return "p_F_c";
-    case 43: return "p_F_s";
-    case 44: return "p_v_s";
-    case 45: return "p_v_w";
-    case 46: return "p_p_N_offset";
-    case 47: return "p_p_P_offset";
-    case 48: return "p_p_s";
+    case 34: return "p_guard_y_ref_abs";
+    case 35: return "p_guard_dy_ref_abs";
+    case 36: return "p_guard_ddy_ref_abs";
+    case 37: return "p_guard_dddy_ref_abs";
+    case 38: return "p_guard_ref_jump";
+    case 39: return "p_b_v";
+    case 40: return "p_F_c";
+    case 41: return "p_F_s";
+    case 42: return "p_v_s";
+    case 43: return "p_v_w";
+    case 44: return "p_p_N_offset";
+    case 45: return "p_p_P_offset";
+    case 46: return "p_p_s";
     default: return 0;
   }
 }
@@ -7152,8 +7142,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_plan_sparsity_in(casadi_int i) {
     case 44: return casadi_s0;
     case 45: return casadi_s0;
     case 46: return casadi_s0;
-    case 47: return casadi_s0;
-    case 48: return casadi_s0;
     default: return 0;
   }
 }
@@ -7192,7 +7180,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_plan_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_plan_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49;
+  if (sz_arg) *sz_arg = 47;
   if (sz_res) *sz_res = 27;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -7200,14 +7188,14 @@ CASADI_SYMBOL_EXPORT int ism3_cs_plan_work(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_plan_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 47*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 27*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* ism3_cs_full:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
+/* ism3_cs_full:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_K_ism,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -7249,21 +7237,21 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=(!a09);
   a11=arg[19]? arg[19][0] : 0;
   a12=casadi_fabs(a11);
-  a13=arg[36]? arg[36][0] : 0;
+  a13=arg[34]? arg[34][0] : 0;
   a12=(a12<=a13);
   a13=arg[20]? arg[20][0] : 0;
   a14=casadi_fabs(a13);
-  a15=arg[37]? arg[37][0] : 0;
+  a15=arg[35]? arg[35][0] : 0;
   a14=(a14<=a15);
   a12=(a12&&a14);
   a14=arg[21]? arg[21][0] : 0;
   a15=casadi_fabs(a14);
-  a16=arg[38]? arg[38][0] : 0;
+  a16=arg[36]? arg[36][0] : 0;
   a15=(a15<=a16);
   a12=(a12&&a15);
   a15=arg[22]? arg[22][0] : 0;
   a16=casadi_fabs(a15);
-  a17=arg[39]? arg[39][0] : 0;
+  a17=arg[37]? arg[37][0] : 0;
   a16=(a16<=a17);
   a12=(a12&&a16);
   a09=(a09&&a12);
@@ -7337,12 +7325,12 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a06=(a47*a06);
   a06=(a46?a06:0);
   a00=(a00+a06);
-  a08=arg[46]? arg[46][0] : 0;
+  a08=arg[44]? arg[44][0] : 0;
   a00=(a00-a08);
   a08=100000.;
   a00=casadi_fmax(a00,a08);
   a48=700000.;
-  a49=arg[48]? arg[48][0] : 0;
+  a49=arg[46]? arg[46][0] : 0;
   a50=casadi_fmin(a48,a49);
   a00=casadi_fmin(a00,a50);
   a51=(a00/a08);
@@ -7406,7 +7394,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a36=(a36/a37);
   a03=(a09?a03:0);
   a03=(a03+a06);
-  a06=arg[47]? arg[47][0] : 0;
+  a06=arg[45]? arg[45][0] : 0;
   a03=(a03-a06);
   a03=casadi_fmax(a03,a08);
   a03=casadi_fmin(a03,a50);
@@ -7453,11 +7441,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a36*a45);
   a03=(a67*a03);
   a66=(a66+a03);
-  a03=arg[42]? arg[42][0] : 0;
-  a58=arg[43]? arg[43][0] : 0;
+  a03=arg[40]? arg[40][0] : 0;
+  a58=arg[41]? arg[41][0] : 0;
   a58=(a58-a03);
   a59=1.;
-  a49=arg[44]? arg[44][0] : 0;
+  a49=arg[42]? arg[42][0] : 0;
   a64=(a28/a49);
   a63=casadi_sq(a64);
   a63=(a59+a63);
@@ -7465,7 +7453,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03+a58);
   a62=-2.9411764705882354e-01;
   a61=casadi_sq(a28);
-  a48=arg[45]? arg[45][0] : 0;
+  a48=arg[43]? arg[43][0] : 0;
   a48=casadi_sq(a48);
   a61=(a61+a48);
   a61=sqrt(a61);
@@ -7487,7 +7475,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a68=(a64*a42);
   a68=(a68/a49);
   a57=(a57-a68);
-  a68=arg[41]? arg[41][0] : 0;
+  a68=arg[39]? arg[39][0] : 0;
   a68=(a62*a68);
   a57=(a57+a68);
   a68=(a57*a31);
@@ -7857,7 +7845,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=8.;
   a78=(a78?a16:0);
   a51=(a51+a78);
-  a78=arg[40]? arg[40][0] : 0;
+  a78=arg[38]? arg[38][0] : 0;
   a11=(a11-a17);
   a19=(a19*a13);
   a19=(a09?a19:0);
@@ -7893,7 +7881,7 @@ CASADI_SYMBOL_EXPORT void ism3_cs_full_incref(void) {
 CASADI_SYMBOL_EXPORT void ism3_cs_full_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ism3_cs_full_n_in(void) { return 49;}
+CASADI_SYMBOL_EXPORT casadi_int ism3_cs_full_n_in(void) { return 47;}
 
 CASADI_SYMBOL_EXPORT casadi_int ism3_cs_full_n_out(void) { return 27;}
 
@@ -7939,21 +7927,19 @@ CASADI_SYMBOL_EXPORT const char* ism3_cs_full_name_in(casadi_int i) {
     case 31: return "p_guard_p_lo";
     case 32: return "p_guard_p_hi";
     case 33: return "p_guard_y_abs";
-    case 34: return "p_guard_v_abs";
-    case 35: return "p_guard_a_abs";
-    case 36: return "p_guard_y_ref_abs";
-    case 37: return "p_guard_dy_ref_abs";
-    case 38: return "p_guard_ddy_ref_abs";
-    case 39: return "p_guard_dddy_ref_abs";
-    case 40: return "p_guard_ref_jump";
-    case 41: return "p_b_v";
-    case 42: return "p_F_c";
-    case 43: return "p_F_s";
-    case 44: return "p_v_s";
-    case 45: return "p_v_w";
-    case 46: return "p_p_N_offset";
-    case 47: return "p_p_P_offset";
-    case 48: return "p_p_s";
+    case 34: return "p_guard_y_ref_abs";
+    case 35: return "p_guard_dy_ref_abs";
+    case 36: return "p_guard_ddy_ref_abs";
+    case 37: return "p_guard_dddy_ref_abs";
+    case 38: return "p_guard_ref_jump";
+    case 39: return "p_b_v";
+    case 40: return "p_F_c";
+    case 41: return "p_F_s";
+    case 42: return "p_v_s";
+    case 43: return "p_v_w";
+    case 44: return "p_p_N_offset";
+    case 45: return "p_p_P_offset";
+    case 46: return "p_p_s";
     default: return 0;
   }
 }
@@ -8040,8 +8026,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_full_sparsity_in(casadi_int i) {
     case 44: return casadi_s0;
     case 45: return casadi_s0;
     case 46: return casadi_s0;
-    case 47: return casadi_s0;
-    case 48: return casadi_s0;
     default: return 0;
   }
 }
@@ -8080,7 +8064,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ism3_cs_full_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_full_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49;
+  if (sz_arg) *sz_arg = 47;
   if (sz_res) *sz_res = 27;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -8088,7 +8072,7 @@ CASADI_SYMBOL_EXPORT int ism3_cs_full_work(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 CASADI_SYMBOL_EXPORT int ism3_cs_full_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 47*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 27*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

@@ -26,9 +26,9 @@
 #endif
 
 /* Kernel arguments: one pointer per struct field, in the kernels' input order. */
-#define PT3SM_NARG 62
+#define PT3SM_NARG 60
 #define PT3SM_NRES 27
-#define PT3SM_INIT_NARG 49
+#define PT3SM_INIT_NARG 47
 #define PT3SM_INIT_NRES 15
 
 const pt3sm_params pt3sm_params_default = {
@@ -47,8 +47,6 @@ const pt3sm_params pt3sm_params_default = {
     30000.0, /* guard_p_lo */
     900000.0, /* guard_p_hi */
     0.075, /* guard_y_abs */
-    5.0, /* guard_v_abs */
-    2000.0, /* guard_a_abs */
     0.072, /* guard_y_ref_abs */
     5.0, /* guard_dy_ref_abs */
     500.0, /* guard_ddy_ref_abs */
@@ -101,8 +99,6 @@ uint32_t pt3sm_params_check(const pt3sm_params *par)
     { const pt3sm_real v = par->guard_p_lo; ok = ok && pt3sm_finite(v) && (v > 0.0); }
     { const pt3sm_real v = par->guard_p_hi; ok = ok && pt3sm_finite(v) && (v > 0.0); }
     { const pt3sm_real v = par->guard_y_abs; ok = ok && pt3sm_finite(v) && (v > 0.0); }
-    { const pt3sm_real v = par->guard_v_abs; ok = ok && pt3sm_finite(v) && (v > 0.0); }
-    { const pt3sm_real v = par->guard_a_abs; ok = ok && pt3sm_finite(v) && (v > 0.0); }
     { const pt3sm_real v = par->guard_y_ref_abs; ok = ok && pt3sm_finite(v) && (v > 0.0); }
     { const pt3sm_real v = par->guard_dy_ref_abs; ok = ok && pt3sm_finite(v) && (v > 0.0); }
     { const pt3sm_real v = par->guard_ddy_ref_abs; ok = ok && pt3sm_finite(v) && (v > 0.0); }
@@ -125,8 +121,74 @@ uint32_t pt3sm_params_check(const pt3sm_params *par)
     { const pt3sm_real v = par->p_N_offset; ok = ok && pt3sm_finite(v) && (v >= -100000.0) && (v <= 100000.0); }
     { const pt3sm_real v = par->p_P_offset; ok = ok && pt3sm_finite(v) && (v >= -100000.0) && (v <= 100000.0); }
     { const pt3sm_real v = par->p_s; ok = ok && pt3sm_finite(v) && (v >= 500000.0) && (v <= 700000.0); }
+    ok = ok && (par->guard_p_lo < par->guard_p_hi); /* guard.p_lo < guard.p_hi: an empty pressure band faults every sample */
+    ok = ok && (0.074 < par->guard_y_abs); /* plant.y_stop < guard.y_abs: a carriage resting on an end stop must not be a fault */
+    ok = ok && (par->rec_k_p < par->rec_k_a); /* recovery.k_p < recovery.k_a: Routh: the recovery loop is unstable otherwise */
+    ok = ok && (par->rec_v_lim < 1.0); /* recovery.v_lim < domain.v_max: the recovery's velocity command stays in the domain */
+    ok = ok && (par->guard_y_ref_abs < par->rec_y_contact); /* guard.y_ref_abs < recovery.y_contact: tracking a legal reference must not read as contact */
+    ok = ok && (par->rec_y_contact <= 0.074); /* recovery.y_contact <= plant.y_stop: resting on an end stop must read as contact */
     (void)i;
     return ok ? 0u : PT3SM_STATUS_PARAM_INVALID;
+}
+
+/* Whether the kernel's new state, outputs and status are all finite (and the status a bit sum). */
+static bool pt3sm_result_finite(const pt3sm_x *x, const pt3sm_output *out, pt3sm_real kernel_status)
+{
+    bool ok = (kernel_status >= 0.0) && (kernel_status <= (pt3sm_real)PT3SM_STATUS_KERNEL_MASK);
+    int i;
+
+    ok = ok && pt3sm_finite(x->k);
+    for (i = 0; i < 3; ++i) { ok = ok && pt3sm_finite(x->delta[i]); }
+    ok = ok && pt3sm_finite(x->s_mem);
+    ok = ok && pt3sm_finite(x->v1);
+    ok = ok && pt3sm_finite(x->u_prev);
+    ok = ok && pt3sm_finite(x->N_F);
+    ok = ok && pt3sm_finite(x->z_prev);
+    ok = ok && pt3sm_finite(x->y_ref_prev);
+    ok = ok && pt3sm_finite(x->mode);
+    ok = ok && pt3sm_finite(x->y_hat);
+    ok = ok && pt3sm_finite(x->v_hat);
+    ok = ok && pt3sm_finite(x->a_hat);
+    ok = ok && pt3sm_finite(x->w_hat);
+    ok = ok && pt3sm_finite(x->dw_hat);
+    ok = ok && pt3sm_finite(out->u);
+    ok = ok && pt3sm_finite(out->sigma);
+    ok = ok && pt3sm_finite(out->dsigma);
+    ok = ok && pt3sm_finite(out->ddsigma);
+    ok = ok && pt3sm_finite(out->e);
+    ok = ok && pt3sm_finite(out->z);
+    ok = ok && pt3sm_finite(out->u_n);
+    ok = ok && pt3sm_finite(out->u_d);
+    ok = ok && pt3sm_finite(out->Phi);
+    ok = ok && pt3sm_finite(out->Psi);
+    ok = ok && pt3sm_finite(out->u_tilde);
+    ok = ok && pt3sm_finite(out->u_raw);
+    (void)i;
+    return ok;
+}
+
+/* The same for init's state and status. */
+static bool pt3sm_init_finite(const pt3sm_x *x, pt3sm_real kernel_status)
+{
+    bool ok = (kernel_status >= 0.0) && (kernel_status <= (pt3sm_real)PT3SM_STATUS_KERNEL_MASK);
+    int i;
+
+    ok = ok && pt3sm_finite(x->k);
+    for (i = 0; i < 3; ++i) { ok = ok && pt3sm_finite(x->delta[i]); }
+    ok = ok && pt3sm_finite(x->s_mem);
+    ok = ok && pt3sm_finite(x->v1);
+    ok = ok && pt3sm_finite(x->u_prev);
+    ok = ok && pt3sm_finite(x->N_F);
+    ok = ok && pt3sm_finite(x->z_prev);
+    ok = ok && pt3sm_finite(x->y_ref_prev);
+    ok = ok && pt3sm_finite(x->mode);
+    ok = ok && pt3sm_finite(x->y_hat);
+    ok = ok && pt3sm_finite(x->v_hat);
+    ok = ok && pt3sm_finite(x->a_hat);
+    ok = ok && pt3sm_finite(x->w_hat);
+    ok = ok && pt3sm_finite(x->dw_hat);
+    (void)i;
+    return ok;
 }
 
 static void pt3sm_output_zero(pt3sm_output *out, uint32_t status)
@@ -151,6 +213,7 @@ uint32_t pt3sm_init(pt3sm_state *state, const pt3sm_params *par, pt3sm_real t_F,
 {
     const pt3sm_real *arg[PT3SM_INIT_NARG];
     pt3sm_real *res[PT3SM_INIT_NRES];
+    pt3sm_x x_next;
     pt3sm_real kernel_status = 0.0;
     uint32_t status;
 
@@ -190,46 +253,48 @@ uint32_t pt3sm_init(pt3sm_state *state, const pt3sm_params *par, pt3sm_real t_F,
     arg[22] = &par->guard_p_lo;
     arg[23] = &par->guard_p_hi;
     arg[24] = &par->guard_y_abs;
-    arg[25] = &par->guard_v_abs;
-    arg[26] = &par->guard_a_abs;
-    arg[27] = &par->guard_y_ref_abs;
-    arg[28] = &par->guard_dy_ref_abs;
-    arg[29] = &par->guard_ddy_ref_abs;
-    arg[30] = &par->guard_dddy_ref_abs;
-    arg[31] = &par->guard_ref_jump;
-    arg[32] = &par->rec_k_p;
-    arg[33] = &par->rec_k_v;
-    arg[34] = &par->rec_k_a;
-    arg[35] = &par->rec_v_lim;
-    arg[36] = &par->rec_a_lim;
-    arg[37] = &par->rec_exit_sigma;
-    arg[38] = &par->rec_exit_dsigma;
-    arg[39] = &par->rec_exit_ddsigma;
-    arg[40] = &par->rec_y_contact;
-    arg[41] = &par->b_v;
-    arg[42] = &par->F_c;
-    arg[43] = &par->F_s;
-    arg[44] = &par->v_s;
-    arg[45] = &par->v_w;
-    arg[46] = &par->p_N_offset;
-    arg[47] = &par->p_P_offset;
-    arg[48] = &par->p_s;
-    res[0] = &state->x.k;
-    res[1] = state->x.delta;
-    res[2] = &state->x.s_mem;
-    res[3] = &state->x.v1;
-    res[4] = &state->x.u_prev;
-    res[5] = &state->x.N_F;
-    res[6] = &state->x.z_prev;
-    res[7] = &state->x.y_ref_prev;
-    res[8] = &state->x.mode;
-    res[9] = &state->x.y_hat;
-    res[10] = &state->x.v_hat;
-    res[11] = &state->x.a_hat;
-    res[12] = &state->x.w_hat;
-    res[13] = &state->x.dw_hat;
+    arg[25] = &par->guard_y_ref_abs;
+    arg[26] = &par->guard_dy_ref_abs;
+    arg[27] = &par->guard_ddy_ref_abs;
+    arg[28] = &par->guard_dddy_ref_abs;
+    arg[29] = &par->guard_ref_jump;
+    arg[30] = &par->rec_k_p;
+    arg[31] = &par->rec_k_v;
+    arg[32] = &par->rec_k_a;
+    arg[33] = &par->rec_v_lim;
+    arg[34] = &par->rec_a_lim;
+    arg[35] = &par->rec_exit_sigma;
+    arg[36] = &par->rec_exit_dsigma;
+    arg[37] = &par->rec_exit_ddsigma;
+    arg[38] = &par->rec_y_contact;
+    arg[39] = &par->b_v;
+    arg[40] = &par->F_c;
+    arg[41] = &par->F_s;
+    arg[42] = &par->v_s;
+    arg[43] = &par->v_w;
+    arg[44] = &par->p_N_offset;
+    arg[45] = &par->p_P_offset;
+    arg[46] = &par->p_s;
+    res[0] = &x_next.k;
+    res[1] = x_next.delta;
+    res[2] = &x_next.s_mem;
+    res[3] = &x_next.v1;
+    res[4] = &x_next.u_prev;
+    res[5] = &x_next.N_F;
+    res[6] = &x_next.z_prev;
+    res[7] = &x_next.y_ref_prev;
+    res[8] = &x_next.mode;
+    res[9] = &x_next.y_hat;
+    res[10] = &x_next.v_hat;
+    res[11] = &x_next.a_hat;
+    res[12] = &x_next.w_hat;
+    res[13] = &x_next.dw_hat;
     res[14] = &kernel_status;
     (void)pt3sm_cs_init(arg, res, 0, 0, 0); /* an SX kernel always returns 0 */
+    if (!pt3sm_init_finite(&x_next, kernel_status)) {
+        return PT3SM_STATUS_NONFINITE;
+    }
+    state->x = x_next;
     state->par = par;
     state->ready = PT3SM_READY;
     return (uint32_t)kernel_status; /* a sum of distinct bits: exact in the real type */
@@ -322,30 +387,28 @@ uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref 
     arg[35] = &par->guard_p_lo;
     arg[36] = &par->guard_p_hi;
     arg[37] = &par->guard_y_abs;
-    arg[38] = &par->guard_v_abs;
-    arg[39] = &par->guard_a_abs;
-    arg[40] = &par->guard_y_ref_abs;
-    arg[41] = &par->guard_dy_ref_abs;
-    arg[42] = &par->guard_ddy_ref_abs;
-    arg[43] = &par->guard_dddy_ref_abs;
-    arg[44] = &par->guard_ref_jump;
-    arg[45] = &par->rec_k_p;
-    arg[46] = &par->rec_k_v;
-    arg[47] = &par->rec_k_a;
-    arg[48] = &par->rec_v_lim;
-    arg[49] = &par->rec_a_lim;
-    arg[50] = &par->rec_exit_sigma;
-    arg[51] = &par->rec_exit_dsigma;
-    arg[52] = &par->rec_exit_ddsigma;
-    arg[53] = &par->rec_y_contact;
-    arg[54] = &par->b_v;
-    arg[55] = &par->F_c;
-    arg[56] = &par->F_s;
-    arg[57] = &par->v_s;
-    arg[58] = &par->v_w;
-    arg[59] = &par->p_N_offset;
-    arg[60] = &par->p_P_offset;
-    arg[61] = &par->p_s;
+    arg[38] = &par->guard_y_ref_abs;
+    arg[39] = &par->guard_dy_ref_abs;
+    arg[40] = &par->guard_ddy_ref_abs;
+    arg[41] = &par->guard_dddy_ref_abs;
+    arg[42] = &par->guard_ref_jump;
+    arg[43] = &par->rec_k_p;
+    arg[44] = &par->rec_k_v;
+    arg[45] = &par->rec_k_a;
+    arg[46] = &par->rec_v_lim;
+    arg[47] = &par->rec_a_lim;
+    arg[48] = &par->rec_exit_sigma;
+    arg[49] = &par->rec_exit_dsigma;
+    arg[50] = &par->rec_exit_ddsigma;
+    arg[51] = &par->rec_y_contact;
+    arg[52] = &par->b_v;
+    arg[53] = &par->F_c;
+    arg[54] = &par->F_s;
+    arg[55] = &par->v_s;
+    arg[56] = &par->v_w;
+    arg[57] = &par->p_N_offset;
+    arg[58] = &par->p_P_offset;
+    arg[59] = &par->p_s;
     /* The verdict picks the kernel: the normal path's omits the guard's stand-ins, the
      * fallback, the recovery law and the contact handling, which the full one adds. */
     res[0] = &normal;
@@ -381,6 +444,11 @@ uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref 
         (void)pt3sm_cs_plan(arg, res, 0, 0, 0);
     } else {
         (void)pt3sm_cs_full(arg, res, 0, 0, 0);
+    }
+    if (!pt3sm_result_finite(&x_next, out, kernel_status)) {
+        status |= PT3SM_STATUS_NONFINITE;
+        pt3sm_output_zero(out, status);
+        return status;
     }
     state->x = x_next; /* not written in place: the kernel reads the state while it writes */
     status |= (uint32_t)kernel_status;

@@ -23,9 +23,14 @@
  *
  * NULL arguments are defined: PT3SM_STATUS_NULL_ARG is set and nothing crashes. A NULL
  * meas or ref is a missing sample (the fallback: 0 V, state held as on a bad
- * measurement); a NULL state or out, or a NULL argument of init or set_params,
- * changes no state. A state that init has not accepted gives 0 V and
- * PT3SM_STATUS_NOT_READY.
+ * measurement); a NULL state or out, or a NULL argument of set_params, changes no
+ * state. Init with a NULL argument, or any other fault of the wrapper, leaves the state
+ * not ready. A state that init has not accepted gives 0 V and PT3SM_STATUS_NOT_READY.
+ *
+ * A step whose new state or outputs would be NaN or Inf (parameters that pass the range
+ * checks can still make the loop diverge) keeps the old state, outputs 0 V and sets
+ * PT3SM_STATUS_NONFINITE; init then leaves the state not ready. The kept state gives the
+ * same result on the next sample, so the fault holds until set_params or init.
  *
  * All quantities are SI; units are given next to every field.
  */
@@ -60,7 +65,7 @@ typedef double pt3sm_real;
 #define PT3SM_STATUS_MEAS_NONFINITE   UINT32_C(0x00020) /* a measurement is NaN or +/-Inf */
 #define PT3SM_STATUS_PRESSURE_BAND    UINT32_C(0x00040) /* p_N or p_P outside [guard.p_lo, guard.p_hi] (includes <= 0) */
 #define PT3SM_STATUS_STROKE           UINT32_C(0x00080) /* |y| > guard.y_abs: beyond the end stops (a chamber volume near or below 0) */
-#define PT3SM_STATUS_MEAS_RANGE       UINT32_C(0x00100) /* |v| or |a| beyond guard.v_abs / guard.a_abs */
+#define PT3SM_STATUS_MEAS_RANGE       UINT32_C(0x00100) /* |v| or |a| beyond guard.v_abs / guard.a_abs (measured v and a only) */
 #define PT3SM_STATUS_REF_INVALID      UINT32_C(0x00200) /* a reference field is NaN/Inf or beyond guard's reference limits */
 #define PT3SM_STATUS_REF_JUMP         UINT32_C(0x00400) /* y_ref moved more than guard.ref_jump from its prediction (law continues) */
 #define PT3SM_STATUS_FALLBACK         UINT32_C(0x00800) /* output is the fallback 0 V; observer held (proposed: delta too), time advances */
@@ -70,8 +75,9 @@ typedef double pt3sm_real;
 #define PT3SM_STATUS_NULL_ARG         UINT32_C(0x08000) /* a NULL argument: see the header's notes */
 #define PT3SM_STATUS_PARAM_INVALID    UINT32_C(0x10000) /* a parameter is NaN, Inf or outside its range: rejected */
 #define PT3SM_STATUS_NOT_READY        UINT32_C(0x20000) /* the state was not initialised by a successful init: 0 V */
+#define PT3SM_STATUS_NONFINITE        UINT32_C(0x40000) /* the new state or an output would be NaN or Inf: state kept, 0 V */
 #define PT3SM_STATUS_KERNEL_MASK UINT32_C(0x07fff)
-#define PT3SM_STATUS_FAULT_MASK UINT32_C(0x383e0)
+#define PT3SM_STATUS_FAULT_MASK UINT32_C(0x783e0)
 #define PT3SM_STATUS_INFO_MASK UINT32_C(0x07c1f)
 
 /* Constants baked in at code generation (from design/actuator.toml). */
@@ -137,8 +143,6 @@ typedef struct {
     pt3sm_real guard_p_lo;     /* Pa: guard limit (design.control_law.validate) */
     pt3sm_real guard_p_hi;     /* Pa: guard limit (design.control_law.validate) */
     pt3sm_real guard_y_abs;    /* m: guard limit (design.control_law.validate) */
-    pt3sm_real guard_v_abs;    /* m/s: guard limit (design.control_law.validate) */
-    pt3sm_real guard_a_abs;    /* m/s^2: guard limit (design.control_law.validate) */
     pt3sm_real guard_y_ref_abs; /* m: guard limit (design.control_law.validate) */
     pt3sm_real guard_dy_ref_abs; /* m/s: guard limit (design.control_law.validate) */
     pt3sm_real guard_ddy_ref_abs; /* m/s^2: guard limit (design.control_law.validate) */
@@ -202,7 +206,8 @@ typedef struct {               /* strings inline, not pointers: the object stays
 
 extern const pt3sm_params pt3sm_params_default;
 
-/* 0, or PT3SM_STATUS_PARAM_INVALID when a field is NaN, Inf or outside its range (PT3SM_STATUS_NULL_ARG: NULL). */
+/* 0, or PT3SM_STATUS_PARAM_INVALID when a field is NaN, Inf or outside its range, or two fields are out of
+ * their order (guard band, recovery gains, ...: the parameter file's cross-field checks); NULL: PT3SM_STATUS_NULL_ARG. */
 uint32_t pt3sm_params_check(const pt3sm_params *par);
 
 /* Initialise the state from the first measurement, the parameters and the predefined
@@ -215,7 +220,7 @@ uint32_t pt3sm_init(pt3sm_state *state, const pt3sm_params *par, pt3sm_real t_F,
 uint32_t pt3sm_set_params(pt3sm_state *state, const pt3sm_params *par);
 
 /* One control sample: computes out->u [V] and the diagnostics, advances the state
- * by PT3SM_TS. Returns the status word (also in out->status). */
+ * by PT3SM_TS (not with PT3SM_STATUS_NONFINITE). Returns the status word (also in out->status). */
 uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref *ref, pt3sm_output *out);
 
 /* Generator, CasADi version and parameter digest of this code. */

@@ -96,7 +96,7 @@ static const casadi_int casadi_s1[3] = {3, 1, 1};
 static const casadi_int casadi_s2[3] = {9, 1, 1};
 static const casadi_int casadi_s3[3] = {5, 1, 1};
 
-/* pt3sm_cs_init:(t_t_F,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,status_status) */
+/* pt3sm_cs_init:(t_t_F,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,status_status) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -5723,21 +5723,21 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a162=(!a162);
   a155=arg[6]? arg[6][0] : 0;
   a018=casadi_fabs(a155);
-  a375=arg[27]? arg[27][0] : 0;
+  a375=arg[25]? arg[25][0] : 0;
   a018=(a018<=a375);
   a375=arg[7]? arg[7][0] : 0;
   a357=casadi_fabs(a375);
-  a132=arg[28]? arg[28][0] : 0;
+  a132=arg[26]? arg[26][0] : 0;
   a357=(a357<=a132);
   a018=(a018&&a357);
   a357=arg[8]? arg[8][0] : 0;
   a132=casadi_fabs(a357);
-  a142=arg[29]? arg[29][0] : 0;
+  a142=arg[27]? arg[27][0] : 0;
   a132=(a132<=a142);
   a018=(a018&&a132);
   a132=arg[9]? arg[9][0] : 0;
   a132=casadi_fabs(a132);
-  a142=arg[30]? arg[30][0] : 0;
+  a142=arg[28]? arg[28][0] : 0;
   a132=(a132<=a142);
   a018=(a018&&a132);
   a162=(a162&&a018);
@@ -6074,7 +6074,7 @@ CASADI_SYMBOL_EXPORT void pt3sm_cs_init_incref(void) {
 CASADI_SYMBOL_EXPORT void pt3sm_cs_init_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_init_n_in(void) { return 49;}
+CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_init_n_in(void) { return 47;}
 
 CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_init_n_out(void) { return 15;}
 
@@ -6111,30 +6111,28 @@ CASADI_SYMBOL_EXPORT const char* pt3sm_cs_init_name_in(casadi_int i) {
     case 22: return "p_guard_p_lo";
     case 23: return "p_guard_p_hi";
     case 24: return "p_guard_y_abs";
-    case 25: return "p_guard_v_abs";
-    case 26: return "p_guard_a_abs";
-    case 27: return "p_guard_y_ref_abs";
-    case 28: return "p_guard_dy_ref_abs";
-    case 29: return "p_guard_ddy_ref_abs";
-    case 30: return "p_guard_dddy_ref_abs";
-    case 31: return "p_guard_ref_jump";
-    case 32: return "p_rec_k_p";
-    case 33: return "p_rec_k_v";
-    case 34: return "p_rec_k_a";
-    case 35: return "p_rec_v_lim";
-    case 36: return "p_rec_a_lim";
-    case 37: return "p_rec_exit_sigma";
-    case 38: return "p_rec_exit_dsigma";
-    case 39: return "p_rec_exit_ddsigma";
-    case 40: return "p_rec_y_contact";
-    case 41: return "p_b_v";
-    case 42: return "p_F_c";
-    case 43: return "p_F_s";
-    case 44: return "p_v_s";
-    case 45: return "p_v_w";
-    case 46: return "p_p_N_offset";
-    case 47: return "p_p_P_offset";
-    case 48: return "p_p_s";
+    case 25: return "p_guard_y_ref_abs";
+    case 26: return "p_guard_dy_ref_abs";
+    case 27: return "p_guard_ddy_ref_abs";
+    case 28: return "p_guard_dddy_ref_abs";
+    case 29: return "p_guard_ref_jump";
+    case 30: return "p_rec_k_p";
+    case 31: return "p_rec_k_v";
+    case 32: return "p_rec_k_a";
+    case 33: return "p_rec_v_lim";
+    case 34: return "p_rec_a_lim";
+    case 35: return "p_rec_exit_sigma";
+    case 36: return "p_rec_exit_dsigma";
+    case 37: return "p_rec_exit_ddsigma";
+    case 38: return "p_rec_y_contact";
+    case 39: return "p_b_v";
+    case 40: return "p_F_c";
+    case 41: return "p_F_s";
+    case 42: return "p_v_s";
+    case 43: return "p_v_w";
+    case 44: return "p_p_N_offset";
+    case 45: return "p_p_P_offset";
+    case 46: return "p_p_s";
     default: return 0;
   }
 }
@@ -6209,8 +6207,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_init_sparsity_in(casadi_int i) {
     case 44: return casadi_s0;
     case 45: return casadi_s0;
     case 46: return casadi_s0;
-    case 47: return casadi_s0;
-    case 48: return casadi_s0;
     default: return 0;
   }
 }
@@ -6237,7 +6233,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_init_sparsity_out(casadi_int i) 
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49;
+  if (sz_arg) *sz_arg = 47;
   if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -6245,14 +6241,14 @@ CASADI_SYMBOL_EXPORT int pt3sm_cs_init_work(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 49*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 47*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* pt3sm_cs_verdict:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(normal_normal) */
+/* pt3sm_cs_verdict:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(normal_normal) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[14]? arg[14][0] : 0;
@@ -6289,21 +6285,21 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a1=(!a1);
   a2=arg[19]? arg[19][0] : 0;
   a2=casadi_fabs(a2);
-  a5=arg[40]? arg[40][0] : 0;
+  a5=arg[38]? arg[38][0] : 0;
   a2=(a2<=a5);
   a5=arg[20]? arg[20][0] : 0;
   a5=casadi_fabs(a5);
-  a3=arg[41]? arg[41][0] : 0;
+  a3=arg[39]? arg[39][0] : 0;
   a5=(a5<=a3);
   a2=(a2&&a5);
   a5=arg[21]? arg[21][0] : 0;
   a5=casadi_fabs(a5);
-  a3=arg[42]? arg[42][0] : 0;
+  a3=arg[40]? arg[40][0] : 0;
   a5=(a5<=a3);
   a2=(a2&&a5);
   a5=arg[22]? arg[22][0] : 0;
   a5=casadi_fabs(a5);
-  a3=arg[43]? arg[43][0] : 0;
+  a3=arg[41]? arg[41][0] : 0;
   a5=(a5<=a3);
   a2=(a2&&a5);
   a1=(a1&&a2);
@@ -6311,7 +6307,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a5=5.0000000000000000e-01;
   a2=(a2<a5);
   a2=(a1&&a2);
-  a5=arg[53]? arg[53][0] : 0;
+  a5=arg[51]? arg[51][0] : 0;
   a4=casadi_fabs(a4);
   a5=(a5<a4);
   a1=(a1&&a5);
@@ -6338,7 +6334,7 @@ CASADI_SYMBOL_EXPORT void pt3sm_cs_verdict_incref(void) {
 CASADI_SYMBOL_EXPORT void pt3sm_cs_verdict_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_verdict_n_in(void) { return 62;}
+CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_verdict_n_in(void) { return 60;}
 
 CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_verdict_n_out(void) { return 1;}
 
@@ -6388,30 +6384,28 @@ CASADI_SYMBOL_EXPORT const char* pt3sm_cs_verdict_name_in(casadi_int i) {
     case 35: return "p_guard_p_lo";
     case 36: return "p_guard_p_hi";
     case 37: return "p_guard_y_abs";
-    case 38: return "p_guard_v_abs";
-    case 39: return "p_guard_a_abs";
-    case 40: return "p_guard_y_ref_abs";
-    case 41: return "p_guard_dy_ref_abs";
-    case 42: return "p_guard_ddy_ref_abs";
-    case 43: return "p_guard_dddy_ref_abs";
-    case 44: return "p_guard_ref_jump";
-    case 45: return "p_rec_k_p";
-    case 46: return "p_rec_k_v";
-    case 47: return "p_rec_k_a";
-    case 48: return "p_rec_v_lim";
-    case 49: return "p_rec_a_lim";
-    case 50: return "p_rec_exit_sigma";
-    case 51: return "p_rec_exit_dsigma";
-    case 52: return "p_rec_exit_ddsigma";
-    case 53: return "p_rec_y_contact";
-    case 54: return "p_b_v";
-    case 55: return "p_F_c";
-    case 56: return "p_F_s";
-    case 57: return "p_v_s";
-    case 58: return "p_v_w";
-    case 59: return "p_p_N_offset";
-    case 60: return "p_p_P_offset";
-    case 61: return "p_p_s";
+    case 38: return "p_guard_y_ref_abs";
+    case 39: return "p_guard_dy_ref_abs";
+    case 40: return "p_guard_ddy_ref_abs";
+    case 41: return "p_guard_dddy_ref_abs";
+    case 42: return "p_guard_ref_jump";
+    case 43: return "p_rec_k_p";
+    case 44: return "p_rec_k_v";
+    case 45: return "p_rec_k_a";
+    case 46: return "p_rec_v_lim";
+    case 47: return "p_rec_a_lim";
+    case 48: return "p_rec_exit_sigma";
+    case 49: return "p_rec_exit_dsigma";
+    case 50: return "p_rec_exit_ddsigma";
+    case 51: return "p_rec_y_contact";
+    case 52: return "p_b_v";
+    case 53: return "p_F_c";
+    case 54: return "p_F_s";
+    case 55: return "p_v_s";
+    case 56: return "p_v_w";
+    case 57: return "p_p_N_offset";
+    case 58: return "p_p_P_offset";
+    case 59: return "p_p_s";
     default: return 0;
   }
 }
@@ -6485,8 +6479,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_verdict_sparsity_in(casadi_int i
     case 57: return casadi_s0;
     case 58: return casadi_s0;
     case 59: return casadi_s0;
-    case 60: return casadi_s0;
-    case 61: return casadi_s0;
     default: return 0;
   }
 }
@@ -6499,7 +6491,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_verdict_sparsity_out(casadi_int 
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_verdict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 62;
+  if (sz_arg) *sz_arg = 60;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -6507,14 +6499,14 @@ CASADI_SYMBOL_EXPORT int pt3sm_cs_verdict_work(casadi_int *sz_arg, casadi_int* s
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_verdict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 62*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 60*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* pt3sm_cs_plan:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
+/* pt3sm_cs_plan:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6616,12 +6608,12 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a36=(a28/a35);
   a37=-2.7806950472848571e-07;
   a38=arg[14]? arg[14][0] : 0;
-  a39=arg[59]? arg[59][0] : 0;
+  a39=arg[57]? arg[57][0] : 0;
   a38=(a38-a39);
   a39=100000.;
   a38=casadi_fmax(a38,a39);
   a40=700000.;
-  a41=arg[61]? arg[61][0] : 0;
+  a41=arg[59]? arg[59][0] : 0;
   a42=casadi_fmin(a40,a41);
   a38=casadi_fmin(a38,a42);
   a43=(a38/a39);
@@ -6684,7 +6676,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a29=(a29+a34);
   a28=(a28/a29);
   a34=arg[15]? arg[15][0] : 0;
-  a60=arg[60]? arg[60][0] : 0;
+  a60=arg[58]? arg[58][0] : 0;
   a34=(a34-a60);
   a34=casadi_fmax(a34,a39);
   a34=casadi_fmin(a34,a42);
@@ -6731,10 +6723,10 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a34=(a28*a37);
   a34=(a59*a34);
   a58=(a58+a34);
-  a34=arg[55]? arg[55][0] : 0;
-  a50=arg[56]? arg[56][0] : 0;
+  a34=arg[53]? arg[53][0] : 0;
+  a50=arg[54]? arg[54][0] : 0;
   a50=(a50-a34);
-  a51=arg[57]? arg[57][0] : 0;
+  a51=arg[55]? arg[55][0] : 0;
   a41=(a11/a51);
   a56=casadi_sq(a41);
   a56=(a23+a56);
@@ -6742,7 +6734,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a34=(a34+a50);
   a55=-2.9411764705882354e-01;
   a54=casadi_sq(a11);
-  a53=arg[58]? arg[58][0] : 0;
+  a53=arg[56]? arg[56][0] : 0;
   a53=casadi_sq(a53);
   a54=(a54+a53);
   a54=sqrt(a54);
@@ -6764,7 +6756,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a61=(a41*a60);
   a61=(a61/a51);
   a40=(a40-a61);
-  a61=arg[54]? arg[54][0] : 0;
+  a61=arg[52]? arg[52][0] : 0;
   a61=(a55*a61);
   a40=(a40+a61);
   a61=(a40*a14);
@@ -7064,7 +7056,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=8.;
   a42=(a42?a00:0);
   a43=(a43+a42);
-  a42=arg[44]? arg[44][0] : 0;
+  a42=arg[42]? arg[42][0] : 0;
   a00=arg[7]? arg[7][0] : 0;
   a07=(a07-a00);
   a10=(a10*a12);
@@ -7095,7 +7087,7 @@ CASADI_SYMBOL_EXPORT void pt3sm_cs_plan_incref(void) {
 CASADI_SYMBOL_EXPORT void pt3sm_cs_plan_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_plan_n_in(void) { return 62;}
+CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_plan_n_in(void) { return 60;}
 
 CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_plan_n_out(void) { return 27;}
 
@@ -7145,30 +7137,28 @@ CASADI_SYMBOL_EXPORT const char* pt3sm_cs_plan_name_in(casadi_int i) {
     case 35: return "p_guard_p_lo";
     case 36: return "p_guard_p_hi";
     case 37: return "p_guard_y_abs";
-    case 38: return "p_guard_v_abs";
-    case 39: return "p_guard_a_abs";
-    case 40: return "p_guard_y_ref_abs";
-    case 41: return "p_guard_dy_ref_abs";
-    case 42: return "p_guard_ddy_ref_abs";
-    case 43: return "p_guard_dddy_ref_abs";
-    case 44: return "p_guard_ref_jump";
-    case 45: return "p_rec_k_p";
-    case 46: return "p_rec_k_v";
-    case 47: return "p_rec_k_a";
-    case 48: return "p_rec_v_lim";
-    case 49: return "p_rec_a_lim";
-    case 50: return "p_rec_exit_sigma";
-    case 51: return "p_rec_exit_dsigma";
-    case 52: return "p_rec_exit_ddsigma";
-    case 53: return "p_rec_y_contact";
-    case 54: return "p_b_v";
-    case 55: return "p_F_c";
-    case 56: return "p_F_s";
-    case 57: return "p_v_s";
-    case 58: return "p_v_w";
-    case 59: return "p_p_N_offset";
-    case 60: return "p_p_P_offset";
-    case 61: return "p_p_s";
+    case 38: return "p_guard_y_ref_abs";
+    case 39: return "p_guard_dy_ref_abs";
+    case 40: return "p_guard_ddy_ref_abs";
+    case 41: return "p_guard_dddy_ref_abs";
+    case 42: return "p_guard_ref_jump";
+    case 43: return "p_rec_k_p";
+    case 44: return "p_rec_k_v";
+    case 45: return "p_rec_k_a";
+    case 46: return "p_rec_v_lim";
+    case 47: return "p_rec_a_lim";
+    case 48: return "p_rec_exit_sigma";
+    case 49: return "p_rec_exit_dsigma";
+    case 50: return "p_rec_exit_ddsigma";
+    case 51: return "p_rec_y_contact";
+    case 52: return "p_b_v";
+    case 53: return "p_F_c";
+    case 54: return "p_F_s";
+    case 55: return "p_v_s";
+    case 56: return "p_v_w";
+    case 57: return "p_p_N_offset";
+    case 58: return "p_p_P_offset";
+    case 59: return "p_p_s";
     default: return 0;
   }
 }
@@ -7268,8 +7258,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_plan_sparsity_in(casadi_int i) {
     case 57: return casadi_s0;
     case 58: return casadi_s0;
     case 59: return casadi_s0;
-    case 60: return casadi_s0;
-    case 61: return casadi_s0;
     default: return 0;
   }
 }
@@ -7308,7 +7296,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_plan_sparsity_out(casadi_int i) 
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_plan_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 62;
+  if (sz_arg) *sz_arg = 60;
   if (sz_res) *sz_res = 27;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -7316,14 +7304,14 @@ CASADI_SYMBOL_EXPORT int pt3sm_cs_plan_work(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_plan_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 62*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 60*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 27*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* pt3sm_cs_full:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_v_abs,p_guard_a_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
+/* pt3sm_cs_full:(x_k,x_delta[3],x_s_mem,x_v1,x_u_prev,x_N_F,x_z_prev,x_y_ref_prev,x_mode,x_y_hat,x_v_hat,x_a_hat,x_w_hat,x_dw_hat,m_p_N,m_p_P,m_v,m_y,m_a,r_y_ref,r_dy_ref,r_ddy_ref,r_dddy_ref,p_k1,p_k2,p_z_extrapolation,p_phi_floor,p_K_fb[3],p_E_delta[9],p_A_cl[9],p_GS[9],p_S[9],p_K_replan[9],p_N_replan,p_L_eso[5],p_guard_p_lo,p_guard_p_hi,p_guard_y_abs,p_guard_y_ref_abs,p_guard_dy_ref_abs,p_guard_ddy_ref_abs,p_guard_dddy_ref_abs,p_guard_ref_jump,p_rec_k_p,p_rec_k_v,p_rec_k_a,p_rec_v_lim,p_rec_a_lim,p_rec_exit_sigma,p_rec_exit_dsigma,p_rec_exit_ddsigma,p_rec_y_contact,p_b_v,p_F_c,p_F_s,p_v_s,p_v_w,p_p_N_offset,p_p_P_offset,p_p_s)->(u_u,xn_k,xn_delta[3],xn_s_mem,xn_v1,xn_u_prev,xn_N_F,xn_z_prev,xn_y_ref_prev,xn_mode,xn_y_hat,xn_v_hat,xn_a_hat,xn_w_hat,xn_dw_hat,d_sigma,d_dsigma,d_ddsigma,d_e,d_z,d_u_n,d_u_d,d_Phi,d_Psi,d_u_tilde,d_u_raw,d_status) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -7366,21 +7354,21 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=(!a09);
   a11=arg[19]? arg[19][0] : 0;
   a12=casadi_fabs(a11);
-  a13=arg[40]? arg[40][0] : 0;
+  a13=arg[38]? arg[38][0] : 0;
   a12=(a12<=a13);
   a13=arg[20]? arg[20][0] : 0;
   a14=casadi_fabs(a13);
-  a15=arg[41]? arg[41][0] : 0;
+  a15=arg[39]? arg[39][0] : 0;
   a14=(a14<=a15);
   a12=(a12&&a14);
   a14=arg[21]? arg[21][0] : 0;
   a15=casadi_fabs(a14);
-  a16=arg[42]? arg[42][0] : 0;
+  a16=arg[40]? arg[40][0] : 0;
   a15=(a15<=a16);
   a12=(a12&&a15);
   a15=arg[22]? arg[22][0] : 0;
   a16=casadi_fabs(a15);
-  a17=arg[43]? arg[43][0] : 0;
+  a17=arg[41]? arg[41][0] : 0;
   a16=(a16<=a17);
   a12=(a12&&a16);
   a09=(a09&&a12);
@@ -7403,7 +7391,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=(a09?a11:0);
   a23=(a17-a11);
   a25=casadi_fabs(a23);
-  a26=arg[50]? arg[50][0] : 0;
+  a26=arg[48]? arg[48][0] : 0;
   a25=(a25<a26);
   a26=arg[10]? arg[10][0] : 0;
   a27=(a21?a26:0);
@@ -7413,7 +7401,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a28=(a09?a13:0);
   a28=(a27-a28);
   a29=casadi_fabs(a28);
-  a30=arg[51]? arg[51][0] : 0;
+  a30=arg[49]? arg[49][0] : 0;
   a29=(a29<a30);
   a25=(a25&&a29);
   a29=arg[11]? arg[11][0] : 0;
@@ -7424,10 +7412,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a09?a14:0);
   a14=(a30-a14);
   a31=casadi_fabs(a14);
-  a32=arg[52]? arg[52][0] : 0;
+  a32=arg[50]? arg[50][0] : 0;
   a31=(a31<a32);
   a25=(a25&&a31);
-  a31=arg[53]? arg[53][0] : 0;
+  a31=arg[51]? arg[51][0] : 0;
   a04=casadi_fabs(a04);
   a31=(a31<a04);
   a31=(a09&&a31);
@@ -7474,18 +7462,18 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a19=(a19&&a25);
   a25=(!a19);
   a18=(a18&&a25);
-  a47=arg[47]? arg[47][0] : 0;
-  a48=arg[46]? arg[46][0] : 0;
-  a49=arg[45]? arg[45][0] : 0;
+  a47=arg[45]? arg[45][0] : 0;
+  a48=arg[44]? arg[44][0] : 0;
+  a49=arg[43]? arg[43][0] : 0;
   a49=(a49*a23);
-  a50=arg[48]? arg[48][0] : 0;
+  a50=arg[46]? arg[46][0] : 0;
   a51=(-a50);
   a49=casadi_fmax(a49,a51);
   a49=casadi_fmin(a49,a50);
   a49=(a49+a28);
   a48=(a48*a49);
   a48=(-a48);
-  a49=arg[49]? arg[49][0] : 0;
+  a49=arg[47]? arg[47][0] : 0;
   a50=(-a49);
   a48=casadi_fmax(a48,a50);
   a48=casadi_fmin(a48,a49);
@@ -7567,12 +7555,12 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a06=(a16*a06);
   a06=(a63?a06:0);
   a00=(a00+a06);
-  a08=arg[59]? arg[59][0] : 0;
+  a08=arg[57]? arg[57][0] : 0;
   a00=(a00-a08);
   a08=100000.;
   a00=casadi_fmax(a00,a08);
   a64=700000.;
-  a65=arg[61]? arg[61][0] : 0;
+  a65=arg[59]? arg[59][0] : 0;
   a66=casadi_fmin(a64,a65);
   a00=casadi_fmin(a00,a66);
   a67=(a00/a08);
@@ -7636,7 +7624,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a37=(a37/a32);
   a03=(a09?a03:0);
   a03=(a03+a06);
-  a06=arg[60]? arg[60][0] : 0;
+  a06=arg[58]? arg[58][0] : 0;
   a03=(a03-a06);
   a03=casadi_fmax(a03,a08);
   a03=casadi_fmin(a03,a66);
@@ -7683,10 +7671,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a37*a62);
   a03=(a83*a03);
   a82=(a82+a03);
-  a03=arg[55]? arg[55][0] : 0;
-  a74=arg[56]? arg[56][0] : 0;
+  a03=arg[53]? arg[53][0] : 0;
+  a74=arg[54]? arg[54][0] : 0;
   a74=(a74-a03);
-  a75=arg[57]? arg[57][0] : 0;
+  a75=arg[55]? arg[55][0] : 0;
   a65=(a27/a75);
   a80=casadi_sq(a65);
   a80=(a40+a80);
@@ -7694,7 +7682,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03+a74);
   a79=-2.9411764705882354e-01;
   a78=casadi_sq(a27);
-  a77=arg[58]? arg[58][0] : 0;
+  a77=arg[56]? arg[56][0] : 0;
   a77=casadi_sq(a77);
   a78=(a78+a77);
   a78=sqrt(a78);
@@ -7716,7 +7704,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a59=(a65*a06);
   a59=(a59/a75);
   a64=(a64-a59);
-  a59=arg[54]? arg[54][0] : 0;
+  a59=arg[52]? arg[52][0] : 0;
   a59=(a79*a59);
   a64=(a64+a59);
   a59=(a64*a30);
@@ -8124,7 +8112,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=8.;
   a91=(a91?a49:0);
   a67=(a67+a91);
-  a91=arg[44]? arg[44][0] : 0;
+  a91=arg[42]? arg[42][0] : 0;
   a11=(a11-a66);
   a39=(a39*a13);
   a39=(a09?a39:0);
@@ -8170,7 +8158,7 @@ CASADI_SYMBOL_EXPORT void pt3sm_cs_full_incref(void) {
 CASADI_SYMBOL_EXPORT void pt3sm_cs_full_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_full_n_in(void) { return 62;}
+CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_full_n_in(void) { return 60;}
 
 CASADI_SYMBOL_EXPORT casadi_int pt3sm_cs_full_n_out(void) { return 27;}
 
@@ -8220,30 +8208,28 @@ CASADI_SYMBOL_EXPORT const char* pt3sm_cs_full_name_in(casadi_int i) {
     case 35: return "p_guard_p_lo";
     case 36: return "p_guard_p_hi";
     case 37: return "p_guard_y_abs";
-    case 38: return "p_guard_v_abs";
-    case 39: return "p_guard_a_abs";
-    case 40: return "p_guard_y_ref_abs";
-    case 41: return "p_guard_dy_ref_abs";
-    case 42: return "p_guard_ddy_ref_abs";
-    case 43: return "p_guard_dddy_ref_abs";
-    case 44: return "p_guard_ref_jump";
-    case 45: return "p_rec_k_p";
-    case 46: return "p_rec_k_v";
-    case 47: return "p_rec_k_a";
-    case 48: return "p_rec_v_lim";
-    case 49: return "p_rec_a_lim";
-    case 50: return "p_rec_exit_sigma";
-    case 51: return "p_rec_exit_dsigma";
-    case 52: return "p_rec_exit_ddsigma";
-    case 53: return "p_rec_y_contact";
-    case 54: return "p_b_v";
-    case 55: return "p_F_c";
-    case 56: return "p_F_s";
-    case 57: return "p_v_s";
-    case 58: return "p_v_w";
-    case 59: return "p_p_N_offset";
-    case 60: return "p_p_P_offset";
-    case 61: return "p_p_s";
+    case 38: return "p_guard_y_ref_abs";
+    case 39: return "p_guard_dy_ref_abs";
+    case 40: return "p_guard_ddy_ref_abs";
+    case 41: return "p_guard_dddy_ref_abs";
+    case 42: return "p_guard_ref_jump";
+    case 43: return "p_rec_k_p";
+    case 44: return "p_rec_k_v";
+    case 45: return "p_rec_k_a";
+    case 46: return "p_rec_v_lim";
+    case 47: return "p_rec_a_lim";
+    case 48: return "p_rec_exit_sigma";
+    case 49: return "p_rec_exit_dsigma";
+    case 50: return "p_rec_exit_ddsigma";
+    case 51: return "p_rec_y_contact";
+    case 52: return "p_b_v";
+    case 53: return "p_F_c";
+    case 54: return "p_F_s";
+    case 55: return "p_v_s";
+    case 56: return "p_v_w";
+    case 57: return "p_p_N_offset";
+    case 58: return "p_p_P_offset";
+    case 59: return "p_p_s";
     default: return 0;
   }
 }
@@ -8343,8 +8329,6 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_full_sparsity_in(casadi_int i) {
     case 57: return casadi_s0;
     case 58: return casadi_s0;
     case 59: return casadi_s0;
-    case 60: return casadi_s0;
-    case 61: return casadi_s0;
     default: return 0;
   }
 }
@@ -8383,7 +8367,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* pt3sm_cs_full_sparsity_out(casadi_int i) 
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_full_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 62;
+  if (sz_arg) *sz_arg = 60;
   if (sz_res) *sz_res = 27;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -8391,7 +8375,7 @@ CASADI_SYMBOL_EXPORT int pt3sm_cs_full_work(casadi_int *sz_arg, casadi_int* sz_r
 }
 
 CASADI_SYMBOL_EXPORT int pt3sm_cs_full_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 62*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 60*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 27*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);

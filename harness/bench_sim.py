@@ -17,7 +17,7 @@ the runs (each simulator runs in its own fresh process; "delta" is over the same
 imports and set-up, before the first timed run).
 
 After the timings, the sub-step table (``--substeps``; ``--substeps`` with no value skips it):
-max |y_fast - y_ref| against the reference on the paper experiments of tests/test_fastsim.py
+max abs(y_fast - y_ref) against the reference on the paper experiments of tests/test_fastsim.py
 (``harness.fastsim.accuracy``) per RK4 sub-step count, and the count the rule picks (the cheapest
 within the 1 um spec with a factor 2 margin), next to ``harness.fastsim.DEFAULT_SUBSTEPS``.
 
@@ -255,8 +255,8 @@ def substep_table(params, substeps: tuple[int, ...]) -> str:
     Returns
     -------
     str
-        One row per paper experiment (``harness.fastsim.accuracy.PAPER_EXPERIMENTS``): max |y_fast -
-        y_ref| [m] per sub-step count; then the rule's choice and ``harness.fastsim.DEFAULT_SUBSTEPS``.
+        One row per paper experiment (``harness.fastsim.accuracy.PAPER_EXPERIMENTS``): max abs(y_fast -
+        y_ref) [m] per sub-step count; then the rule's choice and ``harness.fastsim.DEFAULT_SUBSTEPS``.
     """
     from harness import fastsim as fs
     from harness.fastsim import accuracy

@@ -6,7 +6,7 @@ in its loop state; the CVODES harness (``harness.simulate.metrics``) folds the s
 a recorded run (:func:`from_samples`, a CasADi ``mapaccum``). So both report the same definition,
 sample for sample: the error ``sigma = y - y_ref`` at t_F, its maxima and RMS after t_F (and after
 t_F + 0.1 s), the total variation and energy of u, the time saturated or on the Phi floor, the
-pressure range and the largest |y|.
+pressure range and the largest abs(y).
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ class Accuracy:
 
     @property
     def sigma_ok(self) -> bool:
-        """Both controllers keep max |sigma| below 1 mm after t_F + 0.1 s."""
+        """Both controllers keep max abs(sigma) below 1 mm after t_F + 0.1 s."""
         return self.max_sigma_float < 1e-3 and self.max_sigma_double < 1e-3
 
     def lines(self) -> list[str]:

@@ -190,12 +190,12 @@ class Suite:
         commissioning sets it on top of ``par``."""
         from design import tunable
 
-        entries = tunable.table(self.params, self.kind)
+        entries, orders = tunable.table(self.params, self.kind), tunable.orders(self.params, self.kind)
         out = []
         for s, (p, noise) in zip(self.scenarios, self._inputs, strict=True):
             sim = self.sims[s.valve]
             base = sim.par if par is None else par
-            run_par = tunable.replaced(entries, base, s.controller) if s.controller else base
+            run_par = tunable.replaced(entries, base, s.controller, orders) if s.controller else base
             out.append(figure(sim.run(p, noise, run_par).metrics(), self.params.domain.y_max))
         return out
 

@@ -172,7 +172,7 @@ class LuGre:
     """Dynamic LuGre seal friction for the truth plant (``simulate(..., friction=LuGre(...))``).
 
     The bristle deflection z [m] becomes a fifth plant state (initial 0); the friction is
-    sigma0 z + sigma1 dz/dt + b_v v with dz/dt = v - sigma0 |v| z / g(v), g(v) = F_c + (F_s - F_c)
+    sigma0 z + sigma1 dz/dt + b_v v with dz/dt = v - sigma0 abs(v) z / g(v), g(v) = F_c + (F_s - F_c)
     exp(-(v / v_s)^2) (``design.plant.lugre_friction``), with b_v, F_c, F_s, v_s from the spread (or
     ``[plant]``); F_c and F_s must be > 0. Stiff: sigma0 / M = 2.9e4 1/s^2 at the defaults (3e5 at
     sigma0 = 1e6), which CVODES's BDF handles. The fast simulator runs the same truth with the spread keys

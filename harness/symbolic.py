@@ -146,4 +146,4 @@ def retuned(ctrl: control_law.Controller, tunables: dict[str, float]) -> np.ndar
     ValueError
         For an unknown or non-scalar name, or a value outside the entry's range.
     """
-    return tunable.replaced(ctrl.tunables, ctrl.par, tunables)
+    return tunable.replaced(ctrl.tunables, ctrl.par, tunables, ctrl.orders)

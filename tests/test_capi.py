@@ -38,7 +38,8 @@ def header_bit(kind: str, name: str) -> int:
     return int(m.group(1), 16)
 
 
-NULL_ARG, PARAM_INVALID, NOT_READY = (header_bit("proposed", n) for n in ("NULL_ARG", "PARAM_INVALID", "NOT_READY"))
+NULL_ARG, PARAM_INVALID, NOT_READY, NONFINITE = (header_bit("proposed", n)
+                                                 for n in ("NULL_ARG", "PARAM_INVALID", "NOT_READY", "NONFINITE"))
 
 
 def bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
@@ -269,7 +270,7 @@ def test_fault_and_info_masks_split_every_bit(kind: str) -> None:
         assert bool(v & fault) != bool(v & info), n  # in exactly one
         every |= v
     assert fault | info == every and fault & info == 0
-    assert kernel == every & ~(NULL_ARG | PARAM_INVALID | NOT_READY)
+    assert kernel == every & ~(NULL_ARG | PARAM_INVALID | NOT_READY | NONFINITE)
     assert fault & cl.FAULT_MASK == cl.FAULT_MASK  # every input fault of design.control_law is a fault
 
 

@@ -27,7 +27,8 @@ def test_scenarios_are_well_formed(params: params_mod.Params) -> None:
         assert s.bound > 0 and s.reference in ("sine", "constant") and s.valve in realism.VALVES
         assert set(s.truth) <= set(fs.SPREAD_NAMES), s.name
         assert 0 <= s.delay <= realism.DELAY_MAX
-        tunable.replaced(entries, tunable.vector(params, "proposed"), s.controller)  # raises when out of range
+        tunable.replaced(entries, tunable.vector(params, "proposed"), s.controller,
+                         tunable.orders(params, "proposed"))  # raises when out of range
     with pytest.raises(ValueError, match=r"scenario = 'nope': allowed are \['matched, sine'"):
         realism.scenario_named("nope")
 

@@ -22,7 +22,7 @@ NOISE_SCALE_MAX], a pressure offset uniform in P_OFFSET_RANGE, a delay of 0 or 1
 each), quantisation ``[sensors] y_quant``; the noise stream of run i is
 ``harness.fastsim.harness_noise(n, noise_seed_i, ...)``, i.e. ``Sensors.bench(params, scale=, seed=
 noise_seed_i, delay=, p_offset=)`` reproduces the run in ``harness.simulate``. A run fails when (in this
-order) the simulator failed, |y| left the stroke, the controller output was non-finite, or max |sigma|
+order) the simulator failed, abs(y) left the stroke, the controller output was non-finite, or max abs(sigma)
 after t_F exceeded FAIL_MAX_SIGMA = 1 mm (the criterion: >= 99 % of the runs within it). Runs go
 to Dask (a LocalCluster with ``--workers`` single-threaded worker processes, or the cluster at
 ``--scheduler``; same code path), in batches; every worker process loads the compiled library itself

@@ -49,7 +49,7 @@ def plot_histograms(table: Rows, path: Path) -> None:
 
 def plot_worst(table: Rows, cfg: CampaignConfig, lib: str, p0: dict[str, list[float]], path: Path, params,
                k: int = 4) -> list[int]:
-    """Re-simulate the k runs with the largest max |sigma| after t_F (deterministic) and plot them.
+    """Re-simulate the k runs with the largest max abs(sigma) after t_F (deterministic) and plot them.
 
     Simulator failures rank last (their metrics are NaN; the summary lists them).
     """

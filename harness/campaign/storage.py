@@ -43,7 +43,7 @@ def controller_settings(params) -> dict[str, object]:
 
 def source_state(params) -> dict[str, object]:
     """Which controller the figures belong to: git HEAD, and whether the design sources this process
-    imported (design/*.py and the parameter file) are HEAD's (``design_clean``); ``design_sha256``
+    imported (``design/*.py`` and the parameter file) are HEAD's (``design_clean``); ``design_sha256``
     digests them. Others may edit design/ while a campaign runs: a dirty state is reported, not hidden."""
     import hashlib
     import subprocess

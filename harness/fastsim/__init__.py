@@ -19,7 +19,7 @@ Python simulates one run. The package has one concept per module:
 Integrator accuracy (``python -m harness.bench_sim`` measures it, ``accuracy``): classical RK4,
 ``Config.substeps`` = :data:`DEFAULT_SUBSTEPS` steps per 1 ms sample off the end stops and
 ``contact_substeps`` = :data:`DEFAULT_CONTACT_SUBSTEPS` near one (see ``model``). The default is the
-cheapest count whose max |y_fast - y_ref| against the CVODES reference (RTOL 1e-10) is <= 0.5 um (the
+cheapest count whose max abs(y_fast - y_ref) against the CVODES reference (RTOL 1e-10) is <= 0.5 um (the
 1 um spec with a factor 2) on every paper experiment of tests/test_fastsim.py. Measured (tuned design,
 ideal sensors, t_F = 2 s, 500 sin(0.5 t) N):
 
@@ -48,14 +48,14 @@ its slope b_v + F_s / v_w at v = 0 is a fast real mode, so each run takes the sm
 ``SIM_FAIL_FRICTION``). Measured against CVODES (tests/test_friction_truth.py; proposed, ideal sensors,
 4 s; the same figures to 3 digits with FRICTION_H_RATE 2.5, 1 and 0.5):
 
-===================================================  ==========  ==========
-truth friction                                       sub-steps   max |dy|
-===================================================  ==========  ==========
+===================================================  ==========  ===========
+truth friction                                       sub-steps   max abs(dy)
+===================================================  ==========  ===========
 Coulomb 20 N, poly, sine                             2           5.4e-10 m
 Coulomb 50 N, Stribeck 70 N, poly, sine              8           5.6e-09 m
 Coulomb 50 N, Stribeck 70 N, poly, constant          8           2.0e-08 m
 80 / 130 N, v_s 2 mm/s, v_w 1 mm/s, iso, sine        32          2.8e-09 m
-===================================================  ==========  ==========
+===================================================  ==========  ===========
 
 A 10 s run (iso valve, ideal sensors) costs 14 ms without seal friction, 21 ms at Coulomb 20 N, 53 ms
 at 50 / 70 N and 189 ms at the campaign's steepest corner (wall, one core).
@@ -63,7 +63,7 @@ at 50 / 70 N and 189 ms at the campaign's steepest corner (wall, one core).
 The dynamic LuGre truth (``harness.simulate.LuGre``; design.plant.lugre_truth_rhs) is a runtime choice
 of the same library: spread keys ``sigma0`` [N/m] > 0 and ``sigma1`` [N s/m] make the run's truth LuGre
 (bristle deflection ``z_lugre``, initial 0, in the state and the record; 0 with the static map). Its
-sub-steps follow ``simfail.lugre_rate`` at the sample's speed (the bristles relax at sigma0 |v| / g).
+sub-steps follow ``simfail.lugre_rate`` at the sample's speed (the bristles relax at sigma0 abs(v) / g).
 Measured against CVODES (4 s): 7.1e-9 m at sigma0 = 1e5 (50 / 70 N, poly, sine), 3.1e-8 m at 3e5 (30 /
 40 N, iso, constant); 22 to 122 ms per 10 s run. At sigma0 = 1e6 with a steep Stribeck drop the closed
 loop's stick-slip is so sensitive that CVODES moves by 1.8e-4 m between RTOL 1e-10 and 1e-12: there no

@@ -1,7 +1,7 @@
 """The fast simulator against the tight reference (harness.simulate: CVODES, RTOL 1e-10): what sets its sub-steps.
 
 :func:`reference_pair` runs one experiment in both simulators with the same sensors (and noise
-stream); :func:`substep_errors` measures max |y_fast - y_ref| on the paper experiments of
+stream); :func:`substep_errors` measures max abs(y_fast - y_ref) on the paper experiments of
 tests/test_fastsim.py for several sub-step counts, and :func:`choose_substeps` picks the cheapest
 count inside the 1 um spec with a factor :data:`MARGIN` to spare (``python -m harness.bench_sim``
 prints both).
@@ -141,7 +141,7 @@ def agreement_window(params: Params, run, fast: FastRun) -> int:
 
 def substep_errors(params: Params, substeps: tuple[int, ...] = (1, 2, 4),
                    experiments: tuple[Experiment, ...] = PAPER_EXPERIMENTS) -> dict[Experiment, dict[int, float]]:
-    """max |y_fast - y_ref| per experiment and sub-step count (one reference run per experiment).
+    """max abs(y_fast - y_ref) per experiment and sub-step count (one reference run per experiment).
 
     Parameters
     ----------

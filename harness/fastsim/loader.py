@@ -159,13 +159,14 @@ class FastSim:
         Raises
         ------
         ValueError
-            A name that is not a scalar tunable, a value outside its range, or ``params`` whose
+            A name that is not a scalar tunable, a value outside its range, a broken cross-field order
+            (``design.tunable.orders``), or ``params`` whose
             layout is not the library's.
         """
         entries = tunable.table(params, self.config.kind)
         if tuple((t.name, t.size) for t in entries) != self.tunables:
             raise ValueError(f"{self.lib}: built for another run-time parameter layout than these params")
-        return tunable.replaced(entries, self.par, tunables)
+        return tunable.replaced(entries, self.par, tunables, tunable.orders(params, self.config.kind))
 
     @classmethod
     def load(cls, params: Params, cfg: Config, cache_dir: Path = CACHE_DIR) -> FastSim:

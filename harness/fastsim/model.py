@@ -19,8 +19,8 @@ needed off the end stops: the pressure dynamics are mild (pneumatic spring ~150 
 at h = 0.5 ms), and the ISO square root at p -> p_s only makes an explicit step overshoot the supply
 pressure by ~(h k)^2 ~ 1 Pa. The stiff part is the end stops (fast eigenvalue
 (c + sqrt(c^2 - 4 k M)) / 2M: -5.3e3 1/s at M = 3.4 kg, -6.8e3 1/s at 2.72 kg): h = 0.5 ms leaves
-RK4's stability interval (h |lambda| <= 2.785) below M = 3.27 kg, and such a run blew up on the stop.
-So a sample that may touch a stop (|y| + |v| Ts + CONTACT_MARGIN >= y_stop) is integrated with
+RK4's stability interval (h abs(lambda) <= 2.785) below M = 3.27 kg, and such a run blew up on the stop.
+So a sample that may touch a stop (abs(y) + abs(v) Ts + CONTACT_MARGIN >= y_stop) is integrated with
 ``contact_substeps`` = 16 steps instead (h = 62.5 us, stable well below M ~ 1 kg; 8 steps left 7.4 um
 at the first contact sample of the test's 6 kN push with the tuned controller, 16 steps 0.27 um)
 through a CasADi switch, which evaluates only the branch taken: a run that stays off the stops costs
@@ -35,7 +35,7 @@ bound over every velocity, so the count is fixed per run (frictionless runs keep
 run that would need more than max_substeps is a simulator failure (``SIM_FAIL_FRICTION``). A LuGre truth
 (``sigma0`` > 0, design.plant.lugre_truth_rhs) takes the LuGre integrators of the same levels (the bristle
 deflection is the state's last entry, passed through unchanged by the static ones), chosen per sample by
-``simfail.lugre_rate`` at 2 |v| + ``simfail.LUGRE_V_MARGIN``.
+``simfail.lugre_rate`` at 2 abs(v) + ``simfail.LUGRE_V_MARGIN``.
 
 Decimation: a block of ``Config.decimation`` samples keeps the record of its first sample only, so the
 other samples run a variant without the record outputs (3 % of a run); the records are bit for bit those

@@ -2,8 +2,8 @@
 
 Every sample checks the plant state it starts from, and the step it is about to take, against
 :data:`SIM_FAIL_CRITERIA` (non-finite; a pressure < 0 or > FAIL_P_FACTOR p_s; a chamber volume
-V0 +/- S y <= 0, where the model is singular; |y| beyond y_stop + FAIL_Y_PENETRATION, which the stops'
-spring-damper makes physically impossible; |v| > FAIL_V_FACTOR v_max; a sub-step outside RK4's
+V0 +/- S y <= 0, where the model is singular; abs(y) beyond y_stop + FAIL_Y_PENETRATION, which the stops'
+spring-damper makes physically impossible; abs(v) > FAIL_V_FACTOR v_max; a sub-step outside RK4's
 stability interval for the linearised mechanics, pneumatic spring plus the stop when near it, with the
 seal friction's steepest slope as damping; a sub-step too long for the friction's fastest mode,
 :data:`FRICTION_H_RATE` (the static map's slope, or a LuGre truth's bristle modes at the sample's
@@ -86,7 +86,7 @@ def _finite(x: ca.SX) -> ca.SX:
 
 
 def friction_slope(P: dict[str, ca.SX]) -> ca.SX:
-    r"""A bound on |dF_f/dv| [N/(m/s)] of the truth's static friction over every velocity.
+    r"""A bound on abs(dF_f/dv) [N/(m/s)] of the truth's static friction over every velocity.
 
     With :math:`F_f = b_v v + s(v)\, v / \sqrt{v^2 + v_w^2}`, :math:`s` the Stribeck curve between F_c
     and F_s (design.plant.friction_force): the smooth sign's slope is at most 1 / v_w (at v = 0) and
@@ -126,7 +126,7 @@ def friction_rate(P: dict[str, ca.SX]) -> ca.SX:
     Returns
     -------
     casadi.SX
-        (max(|F_c|, |F_s|) / v_w + STRIBECK_SLOPE |F_s - F_c| / v_s) / M [1/s].
+        (max(abs(F_c), abs(F_s)) / v_w + STRIBECK_SLOPE abs(F_s - F_c) / v_s) / M [1/s].
     """
     return (friction_slope(P) - ca.fabs(P["b_v"])) / P["M"]
 
@@ -134,8 +134,8 @@ def friction_rate(P: dict[str, ca.SX]) -> ca.SX:
 def lugre_rate(P: dict[str, ca.SX], speed: ca.SX) -> ca.SX:
     r"""A bound on the fastest mode [1/s] of the LuGre truth's carriage and bristles at speed ``speed``.
 
-    Linearised in (v, w = omega z), omega = sqrt(sigma0 / M), with a = sigma0 |v| / g_min the bristles'
-    relaxation rate and :math:`|\partial \dot z / \partial v| \le 2` (|z| <= g / sigma0): the
+    Linearised in (v, w = omega z), omega = sqrt(sigma0 / M), with a = sigma0 abs(v) / g_min the bristles'
+    relaxation rate and :math:`|\partial \dot z / \partial v| \le 2` (abs(z) <= g / sigma0): the
     infinity norm of the Jacobian,
 
     .. math:: \max\big(2\omega + a,\ (2\sigma_1 + |b_v|) / M + \omega + \sigma_1 a / (M \omega)\big)
@@ -148,7 +148,7 @@ def lugre_rate(P: dict[str, ca.SX], speed: ca.SX) -> ca.SX:
         The generated code's parameters by name: ``M`` [kg], ``b_v`` [N/(m/s)], ``F_c``, ``F_s`` [N],
         ``sigma0`` [N/m], ``sigma1`` [N s/m].
     speed : casadi.SX
-        |v| the bound is for [m/s].
+        abs(v) the bound is for [m/s].
 
     Returns
     -------
@@ -173,7 +173,7 @@ def run_friction_rate(P: dict[str, ca.SX], speed: ca.SX) -> ca.SX:
     P : dict
         As :func:`friction_rate` and :func:`lugre_rate`.
     speed : casadi.SX
-        |v| [m/s] (LuGre only).
+        abs(v) [m/s] (LuGre only).
 
     Returns
     -------
@@ -193,7 +193,7 @@ def friction_substeps(params: Params, P: dict[str, ca.SX], v: ca.SX | float = 0.
     P : dict
         As :func:`run_friction_rate`.
     v : casadi.SX or float
-        Velocity at the sample [m/s]: a LuGre truth's count is for 2 |v| + :data:`LUGRE_V_MARGIN`.
+        Velocity at the sample [m/s]: a LuGre truth's count is for 2 abs(v) + :data:`LUGRE_V_MARGIN`.
 
     Returns
     -------

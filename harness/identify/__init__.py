@@ -19,13 +19,13 @@ Excitation
 ----------
 Velocity plateaus at 8 log-spaced speeds, 2 mm/s to 0.3 m/s (ratio 2.05), each run -v, +v, -v so that
 both directions are covered and the level starts and ends at y = 0 at rest; plateaus of 0.5 s per
-direction (the 0.3 m/s one is stroke-limited to 0.3 s: |y_ref| <= 60 mm, 12 mm inside the 72 mm stroke);
+direction (the 0.3 m/s one is stroke-limited to 0.3 s: abs(y_ref) <= 60 mm, 12 mm inside the 72 mm stroke);
 transitions are septic smoothsteps of the velocity (y in C^4, y''' continuous and bounded), at most
 10 m/s^2 and 1000 m/s^3 (the guard allows 500 m/s^2 and 1e5 m/s^3), at least 50 ms long. Duration 9.42 s,
 with 0.2 s of rest at both ends (``--duration`` stretches the plateaus). The slow
 levels do not give steady sliding: below about 20 mm/s the friction's negative (Stribeck) slope makes the
 loop (whose model has no Coulomb friction) stick and slip, and the stick phases creep through
-|v| < 2 mm/s while the pressure force ramps over the whole static map: that is where F_s and v_w show;
+abs(v) < 2 mm/s while the pressure force ramps over the whole static map: that is where F_s and v_w show;
 the steady plateaus from 35 mm/s on give F_c and b_v, and the Stribeck decay between gives v_s.
 
 Method
@@ -38,9 +38,9 @@ Method
    pressure difference is smoothed by the same window, so that both sides of the balance have the same
    phase and gain. The cubic passes F_f(v(t)) while it bends within the window; the window trades the
    velocity noise of the 1 um quantisation (0.06 mm/s rms at 21 ms, errors-in-variables bias in the steep
-   |v| < v_w region) against the smoothing of fast events.
+   abs(v) < v_w region) against the smoothing of fast events.
 3. Samples used: off the log's ends, more than two windows away from end-stop contact, and quasi-steady
-   (over one window v changes by at most half of |v| + 1 mm/s): a slip of a stick-slip cycle changes v
+   (over one window v changes by at most half of abs(v) + 1 mm/s): a slip of a stick-slip cycle changes v
    by tens of mm/s within a window, where the smoothed force and the force at the smoothed velocity differ.
 4. Bounded nonlinear least squares (scipy.optimize.least_squares, trust region reflective) of
    F_f(v) + bias against F, with the bounds of the schema's metadata (design.params_schema.Plant) and

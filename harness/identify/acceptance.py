@@ -30,7 +30,7 @@ row 1 worst 65.8 um (sine t_F = 1 s; 59.8 and 55.8 um at t_F = 2, 3 s, constant 
 static level 257 um. Item 4: every parameter within 1.3 % on the static truth, PASS.
 
 Row 3 is structural: the sine's error peaks after each reversal, while the LuGre bristles (about g / sigma0 =
-0.5-0.7 mm) turn over; a static map cannot represent that presliding, and the LuGre log's |v| < 10 mm/s samples
+0.5-0.7 mm) turn over; a static map cannot represent that presliding, and the LuGre log's abs(v) < 10 mm/s samples
 are presliding, not on the static level (hence its b_v -20 %, no Stribeck term and v_w 9 mm/s). The maximum of a
 row is set by one event (a slip shortly after a velocity reversal), so it moves with the noise realisation:
 ``--seeds`` takes the worst over several.

@@ -13,7 +13,7 @@ BINS_PER_DECADE = 8
 
 
 def binned(fit: FrictionFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Bin means of the samples used, bias removed, on log-spaced |v| bins per direction.
+    """Bin means of the samples used, bias removed, on log-spaced abs(v) bins per direction.
 
     Parameters
     ----------

@@ -129,7 +129,7 @@ def closed_loop(params: Params, image: Image, duration: float) -> Loop:
     Returns
     -------
     Loop
-        max |dy| [m], max |du| [V], whether the runs are bit for bit identical, wall time [s].
+        max abs(dy) [m], max abs(du) [V], whether the runs are bit for bit identical, wall time [s].
     """
     t0 = time.perf_counter()
     with TargetController(image) as tc:
