@@ -189,18 +189,37 @@ def test_acceptance_criteria_pass_and_fail() -> None:
     assert res[2][2] == "2" and res[3][2] == "1"
 
 
+def _relabelled(rows: list[dict], labels: list[tuple]) -> list[dict]:
+    """The campaign's rows with (failed reason, delay, noise scale, max |sigma| after t_F + 0.1 s) set by hand."""
+    out = []
+    for r, (reason, delay, scale, late) in zip(rows, labels, strict=True):
+        out.append({**r, "failed": bool(reason), "reason": reason, "delay": delay, "noise_scale": scale,
+                    "n_nonfinite": 0.0, "max_sigma_after_tF_0.1": late})
+    return out
+
+
 def test_summary_states_criteria_and_sensor_bins(serial) -> None:
     _, rows = serial
-    text = campaign.summary_markdown(rows, CFG)
-    for label, passed, measured in campaign.criteria(rows):
-        assert f"- **{'PASS' if passed else 'FAIL'}**: {label}: measured {measured}" in text
-    assert ">= 99 % of the runs within 1 mm after t_F" in text
-    assert "Failure rate by noise scale" in text and "| [1.5, 2] |" in text and "Failure rate by delay" in text
-    failed = np.array([r["failed"] for r in rows])
-    for d in (0, 1):
-        mask = np.array([r["delay"] == d for r in rows])
-        if mask.any():
-            assert f"| {d} | {int(failed[mask].sum())} / {int(mask.sum())} (" in text
+    table = _relabelled(rows, [("beyond stroke: |y| reached 75.0 mm > 72 mm", 0, 0.2, 1e-4),
+                               ("max error after t_F: 1.20 mm > 1 mm", 1, 0.7, 1e-4),
+                               ("", 0, 1.0, 1e-4), ("", 1, 1.7, 1e-4), ("", 0, 2.0, 3e-4), ("", 0, 0.4, 1.5e-4)])
+    text = campaign.summary_markdown(table, CFG)
+    # Counted by hand from the six labels: 4 of 6 within 1 mm, 1 beyond the stroke; within 0.2 mm after
+    # t_F + 0.1 s (CFG has seal friction): rows 2, 3 and 5 (row 4 has 0.3 mm, rows 0 and 1 failed).
+    for line in ("- **FAIL**: >= 99 % of the runs within 1 mm after t_F: measured 4 / 6 = 66.7 %",
+                 "- **FAIL**: 0 runs beyond the stroke: measured 1",
+                 "- **PASS**: 0 runs non-finite (controller output or plant state): measured 0",
+                 "- **PASS**: 0 simulator failures: measured 0",
+                 "- **FAIL**: >= 99 % of the runs within 0.2 mm after t_F + 0.1 s (seal friction, controller "
+                 "retuned): measured 3 / 6 = 50.0 %",
+                 # noise scale bins [lo, hi), the last closed: {0.2 failed, 0.4}, {0.7 failed}, {1.0}, {1.7, 2.0}
+                 "| [0, 0.5) | 1 / 2 (50.0 %) |", "| [0.5, 1) | 1 / 1 (100.0 %) |", "| [1, 1.5) | 0 / 1 (0.0 %) |",
+                 "| [1.5, 2] | 0 / 2 (0.0 %) |",
+                 # delay 0: rows 0 (failed), 2, 4, 5; delay 1: rows 1 (failed), 3
+                 "| 0 | 1 / 4 (25.0 %) |", "| 1 | 1 / 2 (50.0 %) |"):
+        assert line in text.splitlines(), line
+    assert "\nFailures: **2 / 6** (33.3 %);" in text
+    assert "Failure rate by noise scale" in text and "Failure rate by delay" in text
     assert "V0 in [S (y_stop + 1 mm), 1.1 V0]" in text
     assert "Failure rate by valve gain g" in text and "| [1.05, 1.1] |" in text
     assert "p50" in text and "p99" in text
@@ -239,12 +258,19 @@ def test_blown_up_run_is_a_simulator_failure(serial, monkeypatch) -> None:
 
 def test_summary_lists_every_failure_category(serial) -> None:
     _, rows = serial
-    text = campaign.summary_markdown(rows, CFG)
-    counts = campaign.failure_counts(rows)
-    assert list(counts) == list(campaign.FAILURES)
-    for k in campaign.FAILURES:
-        assert f"| {k} | {counts[k]} |" in text  # listed even when 0
     assert all(r["n_sim_fail"] == 0 for r in rows)
+    table = _relabelled(rows, [("simulator failure: RK4 step unstable at t = 1.000 s (3 samples, 0 non-finite)", 0,
+                                0.1, 1e-4),
+                               ("non-finite controller output: u was NaN or +/-Inf", 0, 0.1, 1e-4),
+                               ("max error after t_F: 1.20 mm > 1 mm", 0, 0.1, 1e-4),
+                               ("non-finite controller output: u was NaN or +/-Inf", 0, 0.1, 1e-4),
+                               ("", 0, 0.1, 1e-4), ("", 0, 0.1, 1e-4)])
+    text = campaign.summary_markdown(table, CFG).splitlines()
+    # Counted by hand from the reasons above; every category is listed, "beyond stroke" with 0.
+    want = ["| failure | runs |", "|---|---|", "| simulator failure | 1 |", "| beyond stroke | 0 |",
+            "| non-finite controller output | 2 |", "| max error after t_F | 1 |"]
+    i = text.index(want[0])
+    assert text[i:i + len(want)] == want
 
 
 # --- Seal friction draws ------------------------------------------------------------------------------

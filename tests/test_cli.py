@@ -94,6 +94,33 @@ def test_profile_option() -> None:
         assert "Traceback" not in bad.stderr
 
 
+# harness.design_cli: malformed arguments, each refused by argparse with one line naming the problem.
+DESIGN_CLI_BAD = [
+    (["delta0", "--tf", "2", "--x0", "0", "-0.04"], "argument --x0: expected 3 arguments"),
+    (["delta0", "--tf", "2", "--x0", "0", "a", "0"], "argument --x0: a is not a number"),
+    (["delta0", "--tf", "2", "--x0", "0", "0", "inf"], "argument --x0: inf is not a number"),
+    (["delta0", "--tf", "nan", "--x0", "0", "-0.04", "0"], "argument --tf: nan is not a number"),
+    (["delta0", "--tf", "two", "--x0", "0", "0", "0"], "argument --tf: two is not a number"),
+    (["delta0", "--x0", "0", "0", "0"], "the following arguments are required: --tf"),
+    (["delta0", "--tf", "2", "--x0", "0", "-0.04", "0", "--bogus"], "unrecognized arguments: --bogus"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+    ([], "the following arguments are required: cmd"),
+]
+
+
+@pytest.mark.parametrize("args,needle", DESIGN_CLI_BAD, ids=[" ".join(a) or "no arguments" for a, _ in DESIGN_CLI_BAD])
+def test_design_cli_malformed_arguments(args: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from harness.design_cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    err = [line for line in out.err.splitlines() if line.strip()]
+    assert len(err) == 1 and ": error: " in err[0] and needle in err[0], out.err
+    assert out.out == ""
+
+
 # --- every option's range is argparse's: one line naming the option and the value, exit code 2 (a
 # campaign with --workers -1 sat at 0 % with no error) ------------------------------------------------------
 

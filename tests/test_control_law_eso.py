@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -72,10 +73,21 @@ def eso_state(pb: Params, y_hat: float = Y_B, v1: float = 0.0) -> np.ndarray:
                       dw_hat=DW_B)
 
 
-def test_default_reads_only_pressures_and_position(pb: Params, p: Params) -> None:
+def graph_reads(c: cl.Controller) -> tuple[int, ...]:
+    """Measurement fields that init's or the step's outputs depend on: CasADi's structural dependency."""
+    m = ca.SX.sym("m", len(cl.MEAS_NAMES))
+    x, r, t = ca.SX.sym("x", len(cl.STATE_NAMES)), ca.SX.sym("r", len(cl.REF_NAMES)), ca.SX.sym("t")
+    out = ca.vertcat(*c.step(x, m, r), *c.init(t, m, r))
+    return tuple(i for i in range(m.numel()) if ca.depends_on(out, m[i]))
+
+
+def test_default_reads_only_pressures_and_position(pb: Params, p: Params, ctl_b: dict[str, cl.Controller]) -> None:
     # The bench has no velocity or acceleration sensor: with an estimator the step reads p_N, p_P, y.
-    assert cl.measured_fields(pb) == tuple(cl.MEAS_NAMES.index(n) for n in ("p_N", "p_P", "y"))
+    bench = tuple(cl.MEAS_NAMES.index(n) for n in ("p_N", "p_P", "y"))
+    assert cl.measured_fields(pb) == bench
+    assert graph_reads(ctl_b["proposed"]) == graph_reads(ctl_b["ism"]) == bench  # v and a reach no output
     assert cl.measured_fields(p) == tuple(range(len(cl.MEAS_NAMES)))  # the accelerometer profile reads all five
+    assert graph_reads(cl.build(p, "proposed")) == tuple(range(len(cl.MEAS_NAMES)))
 
 
 def test_eso_estimate_equal_to_a_consistent_prior(pb: Params, ctl_b: dict[str, cl.Controller]) -> None:

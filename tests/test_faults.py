@@ -2,11 +2,13 @@
 
 The fault hook of ``simulate`` corrupts what the controller sees; the plant is
 the matched bench with the paper's F_ext. After the fault ends (or the output
-last saturates), tracking must be back within RECOVERY_BOUND in RECOVERY_TIME
-and stay there for HOLD seconds.
+last saturates), tracking must be back within RECOVERY_BOUND (TRACKING_AFTER for the
+stuck, noisy and stale sensor) in RECOVERY_TIME and stay there for HOLD seconds. Each
+scenario also checks that its fault reached the controller.
 
 Configurations: every scenario runs the shipped default (``params.load()``: the ESO in the
-step, bench design gains) and the ``accelerometer`` profile (the previous design, v and a measured).
+step, bench design gains); the dropped sensor, the force beyond capacity and the constant
+reference also run the ``accelerometer`` profile (the previous design, v and a measured).
 """
 
 from __future__ import annotations
@@ -74,9 +76,24 @@ def test_dropped_pressure_sensor_nan(profile: str | None) -> None:
     assert np.abs(sigma[after]).max() < RECOVERY_BOUND
 
 
-def test_stuck_pressure_sensor() -> None:
+# The three scenarios below (default profile, SINE, matched plant, ideal sensors): measured max abs(sigma)
+# after FAULT_END + RECOVERY_TIME is 1.0 um in each, as in the fault-free run; each is held to 3 um (3x).
+TRACKING_AFTER = 3e-6  # m
+
+
+@pytest.fixture(scope="module")
+def fault_free() -> tuple:
+    """The same run without a fault: what each fault's run must differ from."""
+    return run(lambda k, m: m)
+
+
+def in_window(r: object) -> np.ndarray:
+    return np.array([window(k) for k in range(len(r.t))])  # type: ignore[attr-defined]
+
+
+def test_stuck_pressure_sensor(fault_free: tuple) -> None:
     # p_P freezes at its last value: plausible, so undetectable by the guard; the observer
-    # absorbs the model error. Criterion: bounded output during, recovery after.
+    # absorbs the model error.
     held: dict[str, float] = {}
 
     def fault(k: int, m: np.ndarray) -> np.ndarray:
@@ -86,11 +103,18 @@ def test_stuck_pressure_sensor() -> None:
         return m
 
     r, sigma, after = run(fault)
-    assert np.all(np.abs(r.u) <= P.domain.u_max)
-    assert np.abs(sigma[after]).max() < RECOVERY_BOUND
+    r0 = fault_free[0]
+    bad = in_window(r)
+    seen, true = r.meas[bad, 1], r.x[bad, 1]
+    assert np.all(seen == seen[0]) and np.ptp(true) > 1e3  # the controller read a frozen p_P while p_P moved
+    assert not np.any(status_bits(r)[bad] & cl.FAULT_MASK)  # in band: the guard cannot see it
+    # Measured: max abs(u - u_fault_free) 1.0e-3 V, max abs(sigma) from FAULT_START 2.2 um.
+    assert np.abs(r.u - r0.u).max() > 3e-4
+    assert np.abs(sigma[r.t >= FAULT_START]).max() < 5e-6
+    assert np.abs(sigma[after]).max() < TRACKING_AFTER
 
 
-def test_position_noise_burst() -> None:
+def test_position_noise_burst(fault_free: tuple) -> None:
     rng = np.random.default_rng(7)
 
     def fault(k: int, m: np.ndarray) -> np.ndarray:
@@ -100,11 +124,21 @@ def test_position_noise_burst() -> None:
         return m
 
     r, sigma, after = run(fault)
+    bad = in_window(r)
+    # Ideal sensors: what the controller read minus the true y is the burst, the same seed's draws.
+    burst = 2e-3 * np.random.default_rng(7).standard_normal(int(bad.sum()))
+    np.testing.assert_allclose(r.meas[bad, 3] - r.x[bad, 3], burst, rtol=0, atol=1e-15)  # 1e-15: y's rounding
+    st = status_bits(r)
+    # The burst drives u into saturation, which hands the loop to the recovery law.
+    assert np.any(st[bad] & cl.STATUS_SATURATED) and np.any(st & cl.STATUS_RECOVERY)
+    assert not np.any(status_bits(fault_free[0]) & (cl.STATUS_SATURATED | cl.STATUS_RECOVERY))
     assert np.all(np.isfinite(r.u))
-    assert np.abs(sigma[after]).max() < RECOVERY_BOUND
+    # Measured: max abs(sigma) from FAULT_START 3.8 mm (the carriage follows the noise while saturated).
+    assert np.abs(sigma[r.t >= FAULT_START]).max() < 1e-2
+    assert np.abs(sigma[after]).max() < TRACKING_AFTER
 
 
-def test_late_sample_stale_measurement() -> None:
+def test_late_sample_stale_measurement(fault_free: tuple) -> None:
     # Every 4th sample in the window the step gets the previous measurement again.
     last: dict[str, np.ndarray] = {}
 
@@ -115,7 +149,14 @@ def test_late_sample_stale_measurement() -> None:
         return out.copy()
 
     r, sigma, after = run(fault)
-    assert np.abs(sigma[after]).max() < RECOVERY_BOUND
+    r0 = fault_free[0]
+    ks = np.arange(len(r.t))
+    repeat = np.all(r.meas[1:] == r.meas[:-1], axis=1)  # sample k + 1 read what sample k read
+    assert np.array_equal(ks[1:][repeat], ks[in_window(r) & (ks % 4 == 0)])
+    # Measured: max abs(u - u_fault_free) 0.33 V, max abs(sigma) from FAULT_START 42 um.
+    assert np.abs(r.u - r0.u).max() > 0.1
+    assert np.abs(sigma[r.t >= FAULT_START]).max() < 1e-4
+    assert np.abs(sigma[after]).max() < TRACKING_AFTER
 
 
 def _recovered_after_saturation(r: object, min_abnormal: float) -> None:

@@ -187,12 +187,6 @@ def test_time_counter_clamps(driver: Path) -> None:
     assert int(out[-1, 1]) & cl.STATUS_TIME_CLAMP
 
 
-def test_default_reads_pressures_and_position_only() -> None:
-    # The shipped default: no velocity or acceleration sensor on the bench, v and a are estimated.
-    assert P.estimator.kind == "eso"
-    assert READ == tuple(cl.MEAS_NAMES.index(n) for n in ("p_N", "p_P", "y"))
-
-
 def test_unread_fields_raise_no_fault(driver: Path) -> None:
     # Good p_N, p_P, y with NaN, Inf, huge or denormal v and a: the default config does not read them,
     # so no fault bit, no fallback, a finite u, and the very same output as with v = a = 0 (bit for bit).

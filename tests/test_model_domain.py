@@ -141,8 +141,23 @@ def test_t_f_limits_cannot_leave_the_verified_range(field: str, value: float) ->
 
 
 def test_sample_counter_is_exact_in_float() -> None:
-    # The counter stops below 2^24, float's last exact integer step, so k + 1 is exact in both builds.
-    assert cl.K_CLAMP < 2.0**24
-    k = np.float32(cl.K_CLAMP - 1.0)
-    assert k + np.float32(1.0) == np.float32(cl.K_CLAMP)
-    assert round(CP.t_F_max / CP.Ts) < cl.K_CLAMP
+    # The sample counter k is a real of the build. Below 2^24 every integer is exact in float (IEEE 754
+    # binary32: a 24-bit significand), so from 3 below its stop k must advance by exactly 1 per step,
+    # then hold, in the double and in the float library alike.
+    from codegen import single
+
+    meas, ref = np.array([3.0e5, 5.0e5, 0.0, 0.01, 0.0]), np.array([0.01, 0.0, 0.0, 0.0])
+    for c in (single.controller("proposed"), CController("proposed")):
+        assert c.init(CP.t_F, meas, ref) == 0
+        x = c.x
+        k0 = x[IDX["k"]] = cl.K_CLAMP - 3.0
+        c.x = x
+        ks, clamp = [], []
+        for _ in range(5):
+            _, d = c.step(meas, ref)
+            ks.append(c.x[IDX["k"]])
+            clamp.append(bool(int(d[DIAG["status"]]) & cl.STATUS_TIME_CLAMP))
+        assert ks == [k0 + 1, k0 + 2, k0 + 3, k0 + 3, k0 + 3], (c.api.real, ks)
+        assert clamp == [False, False, True, True, True], (c.api.real, clamp)  # set from the step reaching the stop
+        assert k0 + 3 < 2.0**24
+    assert round(CP.t_F_max / CP.Ts) < cl.K_CLAMP  # the t_F switch k < N_F still works at the stop

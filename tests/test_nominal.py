@@ -199,53 +199,6 @@ def test_cli_delta0_json(xs0: np.ndarray, expected: np.ndarray) -> None:
     np.testing.assert_allclose(data["delta0"], expected, atol=5e-5, rtol=0)  # spec section 5 table
 
 
-def test_cli_delta0_text() -> None:
-    out = run_cli("--profile", "paper", "delta0", "--tf", "2", "--x0", "0", "-0.04", "0")
-    assert out.returncode == 0, out.stderr
-    assert "[0.9079, 0.8989, 0.2791]" in out.stdout  # spec section 5 table, printed to 4 decimals
-
-
-@pytest.mark.parametrize("args", [
-    ["delta0", "--tf", "-1", "--x0", "0", "-0.04", "0"],
-    ["delta0", "--tf", "2", "--x0", "0", "-0.04"],
-    ["delta0", "--tf", "2", "--x0", "0", "a", "0"],
-    ["delta0", "--tf", "2", "--x0", "0", "-0.04", "0", "--bogus"],
-    ["--params", "/nonexistent/actuator.toml", "delta0", "--tf", "2", "--x0", "0", "0", "0"],
-])
-def test_cli_bad_arguments(args: list[str]) -> None:
-    out = run_cli(*args)
-    assert out.returncode != 0
-    assert "Traceback" not in out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1, out.stderr
-    assert "error" in lines[0]
-    assert out.stdout == ""
-
-
-@pytest.mark.parametrize("args", [
-    ["delta0", "--tf", "0", "--x0", "0", "-0.04", "0"],
-    ["delta0", "--tf", "nan", "--x0", "0", "-0.04", "0"],
-    ["delta0", "--tf", "two", "--x0", "0", "0", "0"],
-    ["delta0", "--x0", "0", "0", "0"],
-    ["delta0", "--tf", "2", "--x0", "0", "0", "inf"],
-    ["--params", "/nonexistent/actuator.toml", "verify"],
-    ["frobnicate"],
-    [],
-])
-def test_cli_bad_arguments_in_process(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    from harness.design_cli import main
-
-    try:
-        rc = main(args)
-    except SystemExit as exc:  # argparse errors exit with code 2
-        rc = exc.code
-    err = capsys.readouterr()
-    assert rc not in (0, None)
-    lines = err.err.strip().splitlines()
-    assert len(lines) == 1 and "error" in lines[0], err.err
-    assert err.out == ""
-
-
 @pytest.mark.parametrize("t_F", [0.5, 1.0, 2.0, 3.0])
 def test_delta0_sampled_reaches_zero_on_the_zoh_loop(t_F: float) -> None:
     # Independent check: step the ZOH-discretised chain (scipy expm of [[A, B], [0, 0]]) with the

@@ -56,11 +56,29 @@ def test_load_real_file() -> None:
     np.testing.assert_allclose(
         [p.valve.p_s, p.valve.p_a, p.valve.rho0, p.valve.T0, p.valve.b, p.valve.C_max, p.valve.C_leak],
         [7e5, 1e5, 1.185, 293.15, 0.3, 2.5e-8, 2.5e-10], rtol=0, atol=0)
-    assert p.controller.k1 > 0 and p.controller.k2 > 0
-    assert p.controller.observer in ("implicit", "explicit")
-    assert p.fit is not None
-    assert len(p.fit.phi) == len(p.fit.psi_pos) == len(p.fit.psi_neg) == 6
-    assert isinstance(p.certificate.grid, int)
+    # Every other value as the file states it, read here with tomllib (the file is in SI units, so the
+    # loader keeps each value unchanged): a key landing in the wrong field or a changed value fails.
+    with TOML_PATH.open("rb") as fh:
+        doc = tomllib.load(fh)
+    doc.pop("profile")
+    assert set(doc) == {"plant", "domain", "valve", "controller", "estimator", "sensors", "recovery", "guard",
+                        "certificate", "fit"}
+
+    def same(obj: Any, table: dict[str, Any], prefix: str) -> int:
+        n = 0
+        for key, value in table.items():
+            got = getattr(obj, key)
+            if isinstance(value, dict):
+                n += same(got, value, f"{prefix}{key}.")
+                continue
+            want = tuple(value) if isinstance(value, list) else value
+            assert got == want, (f"{prefix}{key}", got, want)
+            n += 1
+        return n
+
+    n_values = sum(same(getattr(p, sec), table, f"{sec}.") for sec, table in doc.items())
+    assert n_values >= 90  # not vacuous: the file holds 95
+    assert isinstance(p.certificate.grid, int)  # integer fields stay integers
 
 
 def test_from_dict_equals_load(doc: dict[str, Any]) -> None:

@@ -251,8 +251,22 @@ def test_reference_controller_has_no_recovery(p: Params, ctl: dict[str, cl.Contr
     assert st & cl.STATUS_FALLBACK and nxt[IDX["mode"]] == 0.0
 
 
+def zoh_plan(p: Params, T: float, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(delta(0), E) of a plan from x_s over N = T / Ts samples, solved here on the sampled loop: x_N = 0 for
+    x+ = Ad x + Bd u_n, u_n = -B^T M x + delta_3, delta+ = E delta (ZOH of the chain, scipy expm)."""
+    c = nominal.chain(3, np.diag(p.controller.Q_diag))
+    Ts = p.controller.Ts
+    Z = sla.expm(np.block([[c.A, c.B], [np.zeros((1, 4))]]) * Ts)
+    Ad, Bd = Z[:3, :3], Z[:3, 3:]
+    E = sla.expm(-c.Ac.T * Ts)
+    loop = np.block([[Ad - Bd @ c.B.T @ c.M, Bd @ np.array([[0.0, 0.0, 1.0]])], [np.zeros((3, 3)), E]])
+    LN = np.linalg.matrix_power(loop, int(round(T / Ts)))
+    return np.linalg.solve(LN[:3, 3:], -LN[:3, :3] @ xs), E
+
+
 def test_replan_horizon_changes_the_gain(p: Params) -> None:
-    # The re-plan is baked from recovery.t_replan: a different horizon gives a different step.
+    # The re-plan is baked from recovery.t_replan: leaving recovery, the step restarts the plan with the
+    # delta(0) that brings x_s to 0 in exactly t_replan / Ts samples, for the file's horizon and another.
     p2 = replace(p, recovery=replace(p.recovery, t_replan=0.5))
     c1, c2 = cl.build(p, "proposed"), cl.build(p2, "proposed")
     r = p.recovery
@@ -260,10 +274,13 @@ def test_replan_horizon_changes_the_gain(p: Params) -> None:
     meas = meas_at(xs)
     x = state(p, 1.0, a=meas[4])
     x[IDX["v1"]] = x[IDX["z_prev"]] = unsaturated_v1(c1, x, meas)
-    n1, n2 = run_step(c1, x, meas)[1], run_step(c2, x, meas)[1]
     Ts = p.controller.Ts
-    assert n1[IDX["N_F"]] == round(r.t_replan / Ts) and n2[IDX["N_F"]] == round(0.5 / Ts)
-    assert not np.allclose(n1[DELTA], n2[DELTA])
+    for c, T in ((c1, r.t_replan), (c2, 0.5)):
+        _, nxt, _, st = run_step(c, x, meas)
+        assert st & cl.STATUS_REPLAN and nxt[IDX["k"]] == 1.0 and nxt[IDX["N_F"]] == round(T / Ts)
+        delta0, E = zoh_plan(p, T, xs)
+        # The returned delta has advanced one sample. 1e-10: the plan's accuracy target (measured 2e-14).
+        np.testing.assert_allclose(nxt[DELTA], E @ delta0, rtol=1e-10, atol=0)
 
 
 def test_bad_first_sample_starts_as_after_a_fallback(p: Params, ctl: dict[str, cl.Controller]) -> None:

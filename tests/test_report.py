@@ -12,7 +12,7 @@ import pytest
 import harness.sil
 from codegen import generate
 from codegen.__main__ import stale_diff
-from design import params
+from design import control_law, params
 from design.params import Params
 from harness import codegen_report as report
 from harness import simulate as sim
@@ -33,18 +33,28 @@ def test_report_sections_and_html(tmp_path: Path, p: Params) -> None:
     for heading in ("## Generated functions", "## Parameter values", "## Relative-degree certificate",
                     SIL_HEADING, "## Benchmarks", "## Figures and other reports"):
         assert heading in text
-    g = generate.render(p)
-    for c in g.controllers:  # op counts are the generator's own figures, not retyped
-        P = c.target.prefix
-        assert f"`{P}_step` | `{c.verdict.name}` | {c.verdict.n_instructions} |" in text
-        assert f"`{P}_step` | `{c.plan.name}` (normal path) | {c.plan.n_instructions} |" in text
-        assert f"`{P}_step` | `{c.step.name}` (rare paths) | {c.step.n_instructions} |" in text
-        assert f"| `{P}_step` total | | {c.ops_normal} normal / {c.ops_full} rare |" in text
-    assert "relative degree r = 3" in text
+    for t in generate.TARGETS:
+        # Op counts: CasADi's own count of the design's Functions (design.control_law), not the generator's figures.
+        ctrl = control_law.build(p, t.kind)
+        n_init, n_verdict, n_plan, n_full = (f.n_instructions() for f in (ctrl.init_p, ctrl.verdict_p, ctrl.plan_p,
+                                                                          ctrl.step_p))
+        P = t.prefix
+        assert f"| `{P}_init` | `{P}_cs_init` | {n_init} |" in text
+        assert f"| `{P}_step` | `{P}_cs_verdict` | {n_verdict} |" in text
+        assert f"| `{P}_step` | `{P}_cs_plan` (normal path) | {n_plan} |" in text
+        assert f"| `{P}_step` | `{P}_cs_full` (rare paths) | {n_full} |" in text
+        assert f"| `{P}_step` total | | {n_verdict + n_plan} normal / {n_verdict + n_full} rare |" in text
+    # Paper Table I (spec section 2), V0 in the 1e-6 reading.
+    for row in ("| plant.b_v | 50.0 | N/(m/s) |", "| plant.k | 1.2 | 1 |", "| plant.r | 287.0 | J/(kg K) |",
+                "| plant.T | 293.0 | K |", "| plant.M | 3.4 | kg |", "| plant.S | 0.0045 | m^2 |",
+                "| plant.V0 | 0.00034 | m^3 |"):
+        assert row in text.splitlines(), row
+    assert "relative degree r = 3" in text  # spec section 3: Phi appears in the third derivative of y
     assert "_Skipped (--no-sil)._" in sil_section(text)
     md, html = report.write(text, tmp_path / "r.md")
     assert md.read_text() == text
-    assert html.read_text().count("<table>") >= 2
+    n_tables = sum(ln.startswith("|---") for ln in text.splitlines())  # one separator row per Markdown table
+    assert n_tables >= 2 and html.read_text().count("<table>") == n_tables
 
 
 # --- the lockstep/SIL section, rendered for real (with_sil=True, about 5 s) ----------------------
