@@ -98,9 +98,9 @@ def test_model_description(unzipped: tuple[object, str]) -> None:
             v = by[n]
             assert v.causality == "parameter" and v.variability == "tunable", n
             assert float(v.start) == float(vals[t.name][i]), n
-    # 77 law, design, estimator, guard and recovery values, the 5 friction parameters of design.plant, the 2
-    # pressure-sensor offsets and the supply pressure.
-    assert len(names) == len([v for v in md.modelVariables if v.variability == "tunable"]) == 77 + 5 + 2 + 1
+    # 75 law, design, estimator, guard and recovery values (the guard has no v and a limits: the estimator gives
+    # v and a), the 5 friction parameters of design.plant, the 2 pressure-sensor offsets and the supply pressure.
+    assert len(names) == len([v for v in md.modelVariables if v.variability == "tunable"]) == 75 + 5 + 2 + 1
     assert by["k2"].unit == "m/s4" and by["rec_k_p"].unit == "1/s" and by["L_eso[5]"].unit == "1/s4"
     assert by["F_c"].unit == "N" and by["b_v"].unit == "N/(m/s)" and by["v_w"].unit == "m/s"
     assert "E_delta[9]" in by and "E_delta[10]" not in by
