@@ -166,8 +166,8 @@ def _cross_checks(p: Params) -> None:
     for rel in RELATIONS:
         a, b = field_value(p, rel.lo), field_value(p, rel.hi)
         if not rel.holds(a, b):
-            unit = next(f.metadata["unit"] for f in fields(getattr(p, rel.lo.split(".")[0]))
-                        if f.name == rel.lo.split(".")[1])
+            section, _, key = rel.lo.partition(".")
+            unit = next(f.metadata["unit"] for f in fields(getattr(p, section)) if f.name == key)
             raise ValueError(f"{rel.lo} = {a!r} {unit}: must be {'below' if rel.strict else 'at most'} {rel.hi} = "
                              f"{b!r} {unit} ({rel.why})")
     if v.p_a >= v.p_s:

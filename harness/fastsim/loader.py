@@ -160,8 +160,7 @@ class FastSim:
         ------
         ValueError
             A name that is not a scalar tunable, a value outside its range, a broken cross-field order
-            (``design.tunable.orders``), or ``params`` whose
-            layout is not the library's.
+            (``design.tunable.orders``), or ``params`` whose layout is not the library's.
         """
         entries = tunable.table(params, self.config.kind)
         if tuple((t.name, t.size) for t in entries) != self.tunables:

@@ -52,6 +52,15 @@ typedef struct {
 } tally;
 
 #define DEFINE_SWEEP(P, PU)                                                                              \
+    /* Field by field: the structs are not arrays. */                                                   \
+    static void P##_fill(unsigned k, P##_meas *m, P##_ref *r)                                           \
+    {                                                                                                   \
+        double mv[5], rv[4];                                                                            \
+        sample(k, mv, rv);                                                                              \
+        m->p_N = mv[0]; m->p_P = mv[1]; m->v = mv[2]; m->y = mv[3]; m->a = mv[4];                     \
+        r->y_ref = rv[0]; r->dy_ref = rv[1]; r->ddy_ref = rv[2]; r->dddy_ref = rv[3];                   \
+    }                                                                                                   \
+                                                                                                        \
     static void P##_run(P##_state *st, tally *c, unsigned k0)                                           \
     {                                                                                                   \
         unsigned k;                                                                                     \
@@ -60,7 +69,7 @@ typedef struct {
             P##_ref r;                                                                                  \
             P##_output out;                                                                             \
             uint32_t s;                                                                                 \
-            sample(k, &m.p_N, &r.y_ref);                                                                \
+            P##_fill(k, &m, &r);                                                                        \
             s = P##_step(st, &m, &r, &out);                                                             \
             c->steps++;                                                                                 \
             if (!all_finite((const double *)&st->x, sizeof st->x / sizeof(double))) {                   \
@@ -98,7 +107,7 @@ typedef struct {
                     uint32_t s;                                                                         \
                     f[j] = v < N_FACTORS ? FACTORS[v] * f[j] : ABSOLUTE[v - N_FACTORS];                 \
                     memset(&st, 0, sizeof st);                                                          \
-                    sample(0u, &m.p_N, &r.y_ref);                                                       \
+                    P##_fill(0u, &m, &r);                                                               \
                     c.sets++;                                                                           \
                     if (path == 0) { /* init with the set */                                            \
                         s = P##_init(&st, &par, PU##_T_F_NOMINAL, &m, &r);                              \
