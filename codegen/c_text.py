@@ -114,17 +114,63 @@ def c_literal(v: float) -> str:
     return c_double(v) if math.isfinite(v) else ""
 
 
-def finite_checks(prefix: str, fields_: tuple[Field, ...], P: str) -> str:
-    """C statements that clear ``ok`` when a field of a struct is NaN or Inf.
+def zero_sum(values: list[str]) -> str:
+    """A C expression that is 0 when every value is finite and NaN when one is NaN or +/-Inf.
+
+    Each value times 0.0 is +/-0 for a finite value and NaN otherwise (IEEE 754: Inf * 0 is NaN), and
+    NaN survives any sum. The sum is a balanced tree: the compiler may not reassociate floating-point
+    additions, so the tree keeps the dependency chain at log2(n) adds, without a branch per value.
 
     Parameters
     ----------
-    prefix : str
-        C expression of the struct with its member operator, e.g. "x->".
+    values : list of str
+        C expressions of the reals to check, e.g. ``["xr[0]", "out->u"]``.
+
+    Returns
+    -------
+    str
+        The expression, parenthesised.
+    """
+    if not values:
+        raise ValueError("values: nothing to check")
+    terms = [f"({v} * 0.0)" for v in values]
+    while len(terms) > 1:
+        terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i] for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
+def x_offsets(fields_: tuple[Field, ...]) -> list[tuple[Field, int]]:
+    """Each state field with its offset in the kernels' real state vector (``STATE_NAMES`` order).
+
+    Parameters
+    ----------
     fields_ : tuple of Field
-        The struct's real fields (``codegen.layout.Layout``).
+        ``Layout.x``.
+
+    Returns
+    -------
+    list of (Field, int)
+        In the kernels' order.
+    """
+    out, off = [], 0
+    for fl in fields_:
+        out.append((fl, off))
+        off += fl.size
+    return out
+
+
+def x_copy(fields_: tuple[Field, ...], P: str, to_reals: bool) -> str:
+    """C statements between the state struct ``x`` and the kernels' real vector ``xr``.
+
+    Parameters
+    ----------
+    fields_ : tuple of Field
+        ``Layout.x``; an ``integer`` field is a ``uint32_t`` in the struct.
     P : str
         The C prefix, e.g. "pt3sm".
+    to_reals : bool
+        True: ``xr[...] = x->...`` (integers widened, exact); False: ``x->... = xr[...]`` (integers cast
+        back: the caller has checked they are whole numbers in range, :func:`whole_checks`).
 
     Returns
     -------
@@ -132,12 +178,36 @@ def finite_checks(prefix: str, fields_: tuple[Field, ...], P: str) -> str:
         One statement per field (a loop for arrays).
     """
     lines = []
-    for fl in fields_:
-        if fl.size == 1:
-            lines.append(f"    ok = ok && {P}_finite({prefix}{fl.name});")
+    for fl, off in x_offsets(fields_):
+        if fl.size > 1:
+            a, b = f"xr[{off}u + i]", f"x->{fl.name}[i]"
+            lines.append(f"    for (i = 0u; i < {fl.size}u; ++i) {{ {a} = {b}; }}" if to_reals
+                         else f"    for (i = 0u; i < {fl.size}u; ++i) {{ {b} = {a}; }}")
+        elif fl.integer:
+            lines.append(f"    xr[{off}] = ({P}_real)x->{fl.name};" if to_reals
+                         else f"    x->{fl.name} = (uint32_t)xr[{off}];")
         else:
-            lines.append(f"    for (i = 0; i < {fl.size}; ++i) {{ ok = ok && {P}_finite({prefix}{fl.name}[i]); }}")
+            lines.append(f"    xr[{off}] = x->{fl.name};" if to_reals else f"    x->{fl.name} = xr[{off}];")
     return "\n".join(lines)
+
+
+def whole_checks(fields_: tuple[Field, ...], P: str) -> str:
+    """C statements that clear ``ok`` unless each integer state entry of ``xr`` is a whole number in uint32_t.
+
+    Parameters
+    ----------
+    fields_ : tuple of Field
+        ``Layout.x``.
+    P : str
+        The C prefix, e.g. "pt3sm".
+
+    Returns
+    -------
+    str
+        One statement per integer field.
+    """
+    return "\n".join(f"    ok = ok && {P}_whole(xr[{off}]); /* {fl.name} */"
+                      for fl, off in x_offsets(fields_) if fl.integer)
 
 
 def par_checks(par: tuple[tunable.Tunable, ...], orders: tuple[tunable.Order, ...], P: str) -> str:

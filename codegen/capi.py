@@ -85,9 +85,12 @@ class CApi:
         def fields(fs: tuple[Field, ...]) -> list[tuple[str, type]]:
             return [(f.name, rt * f.size if f.size > 1 else rt) for f in fs]
 
+        x_fields = [f for f in lay.x if not f.integer] + [f for f in lay.x if f.integer]  # as P.h orders them
+
         self.Meas = _struct(f"{p}_meas", fields(lay.meas))
         self.Ref = _struct(f"{p}_ref", fields(lay.ref))
-        self.X = _struct(f"{p}_x", fields(lay.x))
+        self.X = _struct(f"{p}_x", [(f.name, ctypes.c_uint32) if f.integer else (f.name, rt * f.size if f.size > 1
+                                                                                        else rt) for f in x_fields])
         self.Params = _struct(f"{p}_params", fields(lay.par))
         self.State = _struct(f"{p}_state", [("x", self.X), ("par", ctypes.POINTER(self.Params)),
                                             ("ready", ctypes.c_uint32)])
@@ -103,6 +106,7 @@ class CApi:
         self.set_params = self._fn(dll, f"{sym}_set_params", u32, [P(self.State), P(self.Params)])
         self.step = self._fn(dll, f"{sym}_step", u32, [P(self.State), P(self.Meas), P(self.Ref), P(self.Output)])
         self.params_check = self._fn(dll, f"{sym}_params_check", u32, [P(self.Params)])
+        self.x_reals = self._fn(dll, f"{sym}_x_reals", u32, [P(self.X), P(rt)])
         self.identify = self._fn(dll, f"{sym}_identify", P(self.Identity), [])
         self.params_default = self.Params.in_dll(dll, f"{sym}_params_default")
 
@@ -186,7 +190,9 @@ class CController:
         self._mv = np.frombuffer((rt * nm).from_buffer(self._meas), dtype=dt)
         self._rv = np.frombuffer((rt * nr).from_buffer(self._ref), dtype=dt)
         self._ov = np.frombuffer((rt * len(api.layout.out)).from_buffer(self._out), dtype=dt)
-        self._xv = np.frombuffer((rt * nx).from_buffer(self._state), dtype=dt)
+        self._xr = (rt * nx)()  # the state as P_x_reals gives it
+        self._xv = np.frombuffer(self._xr, dtype=dt)
+        self._xp = ctypes.byref(self._state.x)
 
     def _load_inputs(self, meas: np.ndarray, ref: np.ndarray) -> None:
         self._mv[:] = as_vector("meas", meas, len(control_law.MEAS_NAMES))
@@ -298,7 +304,8 @@ class CController:
 
     @property
     def x(self) -> np.ndarray:
-        """The controller state vector (a copy, widened to double), STATE_NAMES order."""
+        """The controller state vector (a copy, widened to double), STATE_NAMES order, from ``P_x_reals``."""
+        self.api.x_reals(self._xp, self._xr)
         return self._xv.astype(float)
 
     @x.setter
@@ -313,12 +320,27 @@ class CController:
         Raises
         ------
         ValueError
-            If the state is not initialised, or ``value`` has the wrong size.
+            If the state is not initialised, ``value`` has the wrong size, or an integer field (k, N_F,
+            mode: ``uint32_t``) is not a whole number in [0, 2^32).
         """
         if self._state.ready != READY_WORD:
             raise ValueError(f"{self.prefix}: the state is not initialised (ready = {self._state.ready:#x}); "
                              "call init first, then set x")
-        self._xv[:] = as_vector("x", value, len(control_law.STATE_NAMES))
+        v = as_vector("x", value, len(control_law.STATE_NAMES))
+        off = 0
+        for f in self.api.layout.x:
+            part = v[off:off + f.size]
+            off += f.size
+            if f.integer:
+                n = float(part[0])
+                if not (0.0 <= n < 2.0**32 and n == np.floor(n)):
+                    raise ValueError(f"x.{f.name} = {n!r}: an integer field (uint32_t), allowed whole numbers "
+                                     "in [0, 4294967295]")
+                setattr(self._state.x, f.name, int(n))
+            elif f.size > 1:
+                getattr(self._state.x, f.name)[:] = [float(c) for c in part]
+            else:
+                setattr(self._state.x, f.name, float(part[0]))
 
 
 def library(path: Path | str) -> ctypes.CDLL:

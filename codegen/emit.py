@@ -27,6 +27,7 @@ float build's are the ``f`` twins, as codegen.single rewrites CasADi's.
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -55,6 +56,21 @@ class _Real:
 
     def fn(self, name: str) -> str:
         return name + self.suffix  # C99 <math.h>: fabs / fabsf, ...
+
+
+@dataclass(frozen=True)
+class Binding:
+    """A kernel's C interface in place of CasADi's ``arg``/``res`` arrays: its parameters and, per input and
+    output of the Function and per nonzero, the C expression read or assigned.
+
+    Reading a struct field directly saves the wrapper a pointer per field and the kernel a NULL test and
+    an indirection per read.
+    """
+
+    params: str  # the C parameter list, e.g. "const pt3sm_x *x, pt3sm_real *xn"
+    names: tuple[str, ...]  # its parameters' names: those the algorithm never reads are cast to void
+    inputs: tuple[tuple[str, ...], ...]  # input i, nonzero j -> an rvalue ("x->delta[1]")
+    outputs: tuple[tuple[str, ...], ...]  # output i, nonzero j -> an lvalue ("xn[1]")
 
 
 # Op -> (operand roles, result, C expression). A role "r" reads the operand as a real (a<i>), "t" as a
@@ -89,7 +105,7 @@ _OPS: dict[int, tuple[tuple[str, ...], str, str]] = {
 # it branch-free (cmpneqsd, andpd) for the price of the 0/1; on the bool it branches. Branch-free pays in
 # a kernel with few selects, whose conditions change from sample to sample (the normal path's step);
 # with many (init, the full step: the guard and mode cascade, the same on most samples) the predicted
-# branches are faster. Measured in the wrapper's step, gcc and clang (tests/test_emit.py, bench).
+# branches are faster. Measured in the wrapper's step, gcc and clang (harness.bench_kernels).
 SELECTS_ON_REAL_UP_TO = 0.05  # selects per instruction
 _MATH = ("fabs", "sqrt", "floor", "fmin", "fmax")
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
@@ -210,7 +226,7 @@ def _real_uses(f: ca.Function, select_on_real: bool) -> set[int]:
     return out
 
 
-def function_source(f: ca.Function, symbol: str, real: str = "double") -> str:
+def function_source(f: ca.Function, symbol: str, real: str = "double", binding: Binding | None = None) -> str:
     """The C definition of one kernel: ``f``'s algorithm as the body of ``symbol``.
 
     Parameters
@@ -221,12 +237,15 @@ def function_source(f: ca.Function, symbol: str, real: str = "double") -> str:
         The C name, e.g. ``pt3sm_cs_plan``.
     real : str
         "double" or "float": the literals' suffix and the libm names (``fabs`` or ``fabsf``).
+    binding : Binding, optional
+        The kernel's own C interface. Default: CasADi's evaluation signature.
 
     Returns
     -------
     str
         ``CASADI_SYMBOL_EXPORT int symbol(const casadi_real** arg, casadi_real** res, casadi_int* iw,
-        casadi_real* w, int mem) { ... }``, returning 0, with a comment naming its arguments.
+        casadi_real* w, int mem) { ... }``, returning 0, with a comment naming its arguments; with a
+        ``binding``, ``CASADI_SYMBOL_EXPORT void symbol(<binding.params>) { ... }``.
 
     Raises
     ------
@@ -238,10 +257,14 @@ def function_source(f: ca.Function, symbol: str, real: str = "double") -> str:
         raise ValueError(f"real = {real!r}: allowed values are {list(REALS)}")
     if not f.is_a("SXFunction"):
         raise ValueError(f"{f.name()}: not an SX Function ({f.class_name()}); only SX algorithms are emitted")
+    if binding is not None and ([len(v) for v in binding.inputs] != [f.nnz_in(i) for i in range(f.n_in())]
+                                or [len(v) for v in binding.outputs] != [f.nnz_out(i) for i in range(f.n_out())]):
+        raise ValueError(f"{f.name()}: the binding's inputs/outputs do not match the Function's nonzeros")
     r = _Real(real, "f" if real == "float" else "")
     names = {"z": r.lit("0.0"), "o": r.lit("1.0"), "t": r.lit("2.0"), **{m: r.fn(m) for m in _MATH}}
-    ins = [f"arg[{i}] {f.name_in(i)}" + (f"[{f.nnz_in(i)}]" if f.nnz_in(i) != 1 else "") for i in range(f.n_in())]
-    outs = [f"res[{i}] {f.name_out(i)}" + (f"[{f.nnz_out(i)}]" if f.nnz_out(i) != 1 else "")
+    ins = [("" if binding else f"arg[{i}] ") + f.name_in(i) + (f"[{f.nnz_in(i)}]" if f.nnz_in(i) != 1 else "")
+           for i in range(f.n_in())]
+    outs = [("" if binding else f"res[{i}] ") + f.name_out(i) + (f"[{f.nnz_out(i)}]" if f.nnz_out(i) != 1 else "")
             for i in range(f.n_out())]
     n = f.n_instructions()
     counts = Counter(f.instruction_id(k) for k in range(n))
@@ -253,8 +276,8 @@ def function_source(f: ca.Function, symbol: str, real: str = "double") -> str:
             f" * comparison or logic result; {len(real_uses)} of them also as a real, 0 or 1)."]
     head += _wrap_comment(" * In:  ", ins) + _wrap_comment(" * Out: ", outs)
     head.append(" */")
-    body = ["    (void)iw; /* CasADi's evaluation signature: an SX kernel uses no work area and no memory */",
-            "    (void)w;", "    (void)mem;"]
+    body = (["    (void)iw; /* CasADi's evaluation signature: an SX kernel uses no work area and no memory */",
+             "    (void)w;", "    (void)mem;"] if binding is None else [])
     declared: set[str] = set()
     maker: dict[int, int | None] = {}  # slot -> the bool op that made its current value (None: a real)
 
@@ -280,11 +303,13 @@ def function_source(f: ca.Function, symbol: str, real: str = "double") -> str:
         elif op == ca.OP_INPUT:
             (o,) = f.instruction_output(k)
             i, j = f.instruction_input(k)
-            body.append(store(f"a{o}", f"(arg[{i}] != NULL) ? arg[{i}][{j}] : {names['z']}"))
+            body.append(store(f"a{o}", f"(arg[{i}] != NULL) ? arg[{i}][{j}] : {names['z']}" if binding is None
+                              else binding.inputs[i][j]))
         elif op == ca.OP_OUTPUT:
             (s,) = f.instruction_input(k)
             i, j = f.instruction_output(k)
-            body += [f"    if (res[{i}] != NULL) {{", f"        res[{i}][{j}] = a{s};", "    }"]
+            body += ([f"    if (res[{i}] != NULL) {{", f"        res[{i}][{j}] = a{s};", "    }"] if binding is None
+                     else [f"    {binding.outputs[i][j]} = a{s};"])
             continue
         elif op in _OPS:
             roles, result, text = _OPS[op]
@@ -298,10 +323,15 @@ def function_source(f: ca.Function, symbol: str, real: str = "double") -> str:
             raise ValueError(f"{f.name()}: instruction {k}: {op_name(op)} ({op}) is not supported by "
                              f"codegen.emit (supported: {sorted(op_name(o) for o in _OPS)})")
         maker[o] = op if op in _OPS and _OPS[op][1] == "b" else None
+    if binding is not None:
+        used = {m for line in body for m in re.findall(r"[A-Za-z_]\w*", line)}
+        unused = [f"    (void){n}; /* not read by this kernel */" for n in binding.names if n not in used]
+        return "\n".join([*head, f"{EXPORT} void {symbol}({binding.params})", "{", *unused, *body, "}", ""])
     return "\n".join([*head, _signature(symbol), "{", *body, "    return 0;", "}", ""])
 
 
-def kernel_source(fns: Mapping[str, ca.Function], prefix: str, real: str = "double") -> str:
+def kernel_source(fns: Mapping[str, ca.Function], prefix: str, real: str = "double",
+                  bindings: Mapping[str, Binding] | None = None) -> str:
     """The C source of a controller's kernels: one MISRA C:2012 function per SX Function.
 
     The drop-in replacement of CasADi's CodeGenerator output in ``P_kernel.inc``
@@ -319,6 +349,8 @@ def kernel_source(fns: Mapping[str, ca.Function], prefix: str, real: str = "doub
     real : str, optional
         ``casadi_real``: "double" (default) or "float". The float text is final (``f`` literals,
         ``fabsf``, ...): codegen.single.to_float_source leaves it unchanged.
+    bindings : mapping of str to Binding, optional
+        Per kernel name, its own C interface (:class:`Binding`); default: CasADi's signature for all.
 
     Returns
     -------
@@ -360,5 +392,6 @@ def kernel_source(fns: Mapping[str, ca.Function], prefix: str, real: str = "doub
         "#endif",
         "",
     ]
-    parts = [function_source(f, f"{prefix}_{name}", real) for name, f in fns.items()]
+    parts = [function_source(f, f"{prefix}_{name}", real, None if bindings is None else bindings[name])
+             for name, f in fns.items()]
     return "\n".join(lines) + "\n" + "\n".join(parts)

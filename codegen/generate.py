@@ -1,9 +1,9 @@
 """Generate the C sources of both controllers into one self-contained directory.
 
-Per controller prefix P the directory holds ``P_kernel.inc`` (CasADi's CodeGenerator
-output for the init and step Functions of ``design.control_law``), ``P.h`` (the
-API) and ``P.c`` (the wrapper, which compiles the kernel in its own translation
-unit so only ``P_init`` and ``P_step`` are exported). ``SUMMARY.txt`` records op
+Per controller prefix P the directory holds ``P_kernel.inc`` (codegen.emit's MISRA C
+kernels of the init and step Functions of ``design.control_law``, codegen.kernels),
+``P.h`` (the API) and ``P.c`` (the wrapper, which compiles the kernel in its own
+translation unit so only the API of ``P.h`` is exported). ``SUMMARY.txt`` records op
 counts, sizes and the baked-in parameters, so a review diff shows what changed.
 
 Everything is rendered in memory and is a pure function of the parameters and
@@ -28,7 +28,16 @@ from string import Template
 import casadi as ca
 
 from codegen import kernels
-from codegen.c_text import banner, c_double, c_field, c_ptr, finite_checks, par_checks, par_defaults
+from codegen.c_text import (
+    banner,
+    c_double,
+    c_field,
+    par_checks,
+    par_defaults,
+    whole_checks,
+    x_copy,
+    zero_sum,
+)
 from codegen.kernels import CASADI_OPTIONS, KernelInfo  # noqa: F401  (re-exported)
 from codegen.layout import Field, Layout, layout  # noqa: F401  (Layout re-exported)
 from codegen.summary import baked_parameters, summary_text
@@ -54,8 +63,8 @@ WRAPPER_BITS = (
     ("NONFINITE", "the new state or an output would be NaN or Inf: state kept, 0 V"),
 )
 # The library's exported names per prefix P: P_<name> (double) or P_f32_<name> (float).
-API_NAMES = ("params_default", "params_check", "init", "set_params", "step", "identify")
 ID_LEN = 24  # chars of each identity string, NUL included
+API_NAMES = ("params_default", "params_check", "init", "set_params", "step", "x_reals", "identify")
 READY_WORD = 0x50543353  # P_state.ready after init ("PT3S"): a zeroed or stray state is not ready
 
 
@@ -73,6 +82,18 @@ TARGETS: tuple[Target, ...] = (
     Target("ism", "ism3", "Reference integral sliding-mode controller [18] (Laghrouche, Plestan, Glumineau 2007)"),
 )
 
+
+
+def _char_list(text: str) -> str:
+    """``text`` as a braced list of ID_LEN char constants, NUL-padded: every element initialised (MISRA 9.2, 9.3)."""
+    return "{" + ", ".join([f"'{c}'" for c in text] + ["'\\0'"] * (ID_LEN - len(text))) + "}"
+
+
+def _x_bytes(fields_: tuple[Field, ...], real_bytes: int) -> int:
+    """sizeof(P_x): the reals, then the uint32_t integers, padded to the struct's alignment."""
+    n = sum(fl.size * (4 if fl.integer else real_bytes) for fl in fields_)
+    align = max(real_bytes, 4)
+    return -(-n // align) * align
 
 @dataclass(frozen=True)
 class ControllerCode:
@@ -208,16 +229,16 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
         raise ValueError(f"real = {real!r}: allowed values are {list(REALS)}")
     for what, text in (("generator version", GENERATOR_VERSION), ("CasADi version", ca.__version__),
                        ("parameter digest", digest)):
-        if len(text) >= ID_LEN:
-            raise ValueError(f"{what} {text!r}: longer than the identity field ({ID_LEN - 1} chars)")
+        if len(text) >= ID_LEN or not text.isascii() or "'" in text or "\\" in text:
+            raise ValueError(f"{what} {text!r}: not {ID_LEN - 1} plain ASCII characters or fewer (the identity field)")
     cl = control_law
     ctrl = cl.build(params, target.kind)
     lay = layout(params, target.kind)
     k = f"{target.prefix}_cs"
-    kernel, infos = kernels.generate(ctrl, lay, f"{target.prefix}_kernel.inc", k, real)
+    kernel, infos = kernels.generate(ctrl, lay, k, real, target.prefix)
     real_bytes = REALS[real]
     code = ControllerCode(target=target, init=infos["init"], step=infos["full"], verdict=infos["verdict"],
-                          plan=infos["plan"], x_bytes=real_bytes * len(cl.STATE_NAMES))
+                          plan=infos["plan"], x_bytes=_x_bytes(lay.x, real_bytes))
     P, PU = target.prefix, target.prefix.upper()
     api = P if real == "double" else f"{P}_f32"
     c_banner = banner("/*", " * ", " */", _banner_lines(target, code, digest, source))
@@ -258,19 +279,6 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
     tun = ctrl.tunables
     values = tunable.values(params, target.kind)
 
-    def args(prefix: str, fields_: tuple[Field, ...], start: int) -> list[str]:
-        return [f"    arg[{start + i}] = {c_ptr(f'{prefix}{fl.name}', fl)};" for i, fl in enumerate(fields_)]
-
-    n_x, n_m, n_r = len(lay.x), len(lay.meas), len(lay.ref)
-    step_args = (args("state->x.", lay.x, 0) + args("m->", lay.meas, n_x) + args("r->", lay.ref, n_x + n_m)
-                 + args("par->", lay.par, n_x + n_m + n_r))
-    step_res = ["    res[0] = &out->u;"]
-    step_res += [f"    res[{1 + i}] = {c_ptr(f'x_next.{fl.name}', fl)};" for i, fl in enumerate(lay.x)]
-    step_res += [f"    res[{1 + n_x + i}] = &out->{fl.name};" for i, fl in enumerate(lay.out[1:])]
-    step_res += [f"    res[{1 + n_x + len(lay.out) - 1}] = &kernel_status;"]
-    init_args = (args("meas->", lay.meas, 1) + args("ref->", lay.ref, 1 + n_m) + args("par->", lay.par, 1 + n_m + n_r))
-    init_res = [f"    res[{i}] = {c_ptr(f'x_next.{fl.name}', fl)};" for i, fl in enumerate(lay.x)]
-    init_res += [f"    res[{n_x}] = &kernel_status;"]
     out_fields = ("\n".join(c_field(fl, f"{P}_real") for fl in lay.out)
                   + f"\n    {'uint32_t status;':<26} /* {PU}_STATUS_* bits, as returned */")
     subs = {
@@ -285,7 +293,6 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
         "CASADI_VERSION": ca.__version__,
         "DIGEST": digest,
         "REAL": real,
-        "ID_LEN": str(ID_LEN),
         "REAL_BITS": str(8 * real_bytes),
         "REAL_OTHER": "float" if real == "double" else "double",
         "REAL_MAX": "DBL_MAX" if real == "double" else "FLT_MAX",
@@ -302,27 +309,29 @@ def render_controller(params: Params, target: Target, digest: str, source: str,
         "CONST_DEFINES": const_defines,
         "MEAS_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.meas),
         "REF_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.ref),
-        "X_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.x),
+        "X_FIELDS": "\n".join([c_field(fl, f"{P}_real") for fl in lay.x if not fl.integer]
+                               + [c_field(fl, "uint32_t") for fl in lay.x if fl.integer]),
+        "NX": str(len(cl.STATE_NAMES)),
+        "X_TO_REALS": "\n".join("    " + ln for ln in x_copy(lay.x, P, to_reals=True).splitlines()),
+        "X_FROM_REALS": x_copy(lay.x, P, to_reals=False),
+        "X_WHOLE": whole_checks(lay.x, P),
+        "ID_LEN": str(ID_LEN),
+        "IDENTITY_STRINGS": ",\n        ".join(_char_list(t) for t in (GENERATOR_VERSION, ca.__version__, digest)),
+        "NI": str(sum(fl.integer for fl in lay.x)),
+        "XI_LOAD": "\n".join(f"    xi[{i}] = ({P}_real)state->x.{fl.name};"
+                             for i, fl in enumerate(fl for fl in lay.x if fl.integer)),
         "PAR_FIELDS": "\n".join(c_field(fl, f"{P}_real") for fl in lay.par),
         "OUT_FIELDS": out_fields,
         "READY": f"{READY_WORD:#010x}",
-        "NARG": str(n_x + n_m + n_r + len(lay.par)),
-        "NRES": str(1 + n_x + len(lay.out)),
-        "INIT_NARG": str(1 + n_m + n_r + len(lay.par)),
-        "INIT_NRES": str(n_x + 1),
         "PAR_DEFAULTS": par_defaults(tun, values),
         "OPS_NORMAL": str(code.ops_normal),
         "OPS_FULL": str(code.ops_full),
-        "MEAS_NAN": ", ".join(["NAN"] * n_m),
-        "REF_NAN": ", ".join(["NAN"] * n_r),
+        "MEAS_NAN": ", ".join(["NAN"] * len(lay.meas)),
+        "REF_NAN": ", ".join(["NAN"] * len(lay.ref)),
         "PAR_CHECKS": par_checks(tun, ctrl.orders, P),
-        "X_FINITE": finite_checks("x->", lay.x, P),
-        "RESULT_FINITE": finite_checks("x->", lay.x, P) + "\n" + finite_checks("out->", lay.out, P),
+        "X_ZERO_SUM": zero_sum([f"xr[{i}]" for i in range(len(cl.STATE_NAMES))]),
+        "OUT_ZERO_SUM": zero_sum([f"out->{fl.name}" for fl in lay.out]),
         "OUT_ZERO": "\n".join(f"    out->{fl.name} = 0.0;" for fl in lay.out[1:]),
-        "STEP_ARGS": "\n".join(step_args),
-        "STEP_RES": "\n".join(step_res),
-        "INIT_ARGS": "\n".join(init_args),
-        "INIT_RES": "\n".join(init_res),
     }
     h = Template((TEMPLATES / "api.h.in").read_text()).substitute(subs)
     c = Template((TEMPLATES / "api.c.in").read_text()).substitute(subs)

@@ -14,15 +14,23 @@ import casadi as ca
 from design import control_law, tunable
 from design.params import Params
 
+MODE_DOC = (f"{control_law.MODE_PLAN:g} = plan, {control_law.MODE_RECOVERY:g} = recovery law, "
+            f"{control_law.MODE_RESTART:g} = recovery after a fallback")
+
 
 @dataclass(frozen=True)
 class Field:
-    """One field of a C struct of the API: name, number of reals, unit, meaning."""
+    """One field of a C struct of the API: name, number of entries, unit, meaning, and whether it is an integer.
+
+    An ``integer`` field is a ``uint32_t`` in the struct; the kernels read and write it as a real (exact:
+    the values are whole numbers below 2^24), and the wrapper converts at the boundary.
+    """
 
     name: str
     size: int
     unit: str
     doc: str = ""
+    integer: bool = False
 
 
 @dataclass(frozen=True)
@@ -62,7 +70,7 @@ def layout(params: Params, kind: str) -> Layout:
         if base != n and x and x[-1].name == base:  # delta_1..3 -> delta[3]
             x[-1] = Field(base, x[-1].size + 1, f"{x[-1].unit}, {u}")
         else:
-            x.append(Field(base, 1, u))
+            x.append(Field(base, 1, u, MODE_DOC if n == "mode" else "", integer=n in cl.STATE_INTEGERS))
     par = tuple(Field(t.name, t.size, t.unit, t.doc) for t in tunable.table(params, kind))
     diag = [(n, u) for n, u in zip(cl.DIAG_NAMES, cl.DIAG_UNITS, strict=True) if n != "status"]
     if cl.DIAG_NAMES[-1] != "status":

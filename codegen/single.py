@@ -2,8 +2,9 @@
 
 The float sources are rendered by :func:`codegen.generate.render_controller` with
 ``real = "float"`` and post-processed so they compile cleanly under
-``-Wdouble-promotion -Wfloat-conversion -Werror``: CasADi leaves double literals
-(``1.5e+00``) and double math calls (``sqrt``, ``fabs``, ``fmax``, ``fmin``) in float code.
+``-Wdouble-promotion -Wfloat-conversion -Werror``: the wrapper's templates (and CasADi's C, the tests'
+cross-check build) hold double literals (``1.5e+00``) and double math calls (``sqrt``, ``fabs``, ``fmax``,
+``fmin``); the emitted kernels are float text already.
 
 The source API is unchanged (``pt3sm_init``, ``pt3sm_step``, ...: macros of the header), but
 the exported symbols are ``pt3sm_f32_init``, ...: a float object cannot be linked where a double

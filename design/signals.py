@@ -26,6 +26,7 @@ STATE_UNITS = ("samples", "m/s^5", "m/s^4", "m/s^3", "m/s^2", "m/s^3", "V", "sam
 # y_hat .. dw_hat: the estimator's prior for the next sample (design.estimator; w_hat, dw_hat only for the ESO,
 # the block is unused when v and a are measured).
 MODE_PLAN, MODE_RECOVERY, MODE_RESTART = 0.0, 1.0, 2.0  # values of the state's mode
+STATE_INTEGERS = ("k", "N_F", "mode")  # uint32_t in the C API's state; reals inside the kernels
 DIAG_NAMES = ("sigma", "dsigma", "ddsigma", "e", "z", "u_n", "u_d", "Phi", "Psi", "u_tilde", "u_raw", "status")
 DIAG_UNITS = ("m", "m/s", "m/s^2", "m/s^2", "m/s^3", "m/s^3", "m/s^3", "(m/s^3)/V", "m/s^3", "m/s^3", "V", "1")
 

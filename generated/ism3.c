@@ -4,7 +4,7 @@
  * Ops: step 574 instructions on the normal path (verdict 59 + plan 515), 716 on a rare path (verdict + full 657); init 5919.
  * Parameters: design/actuator.toml, digest 0fa8097eba8f986b.
  */
-/* Reference integral sliding-mode controller [18] (Laghrouche, Plestan, Glumineau 2007): the wrapper around the CasADi kernels. */
+/* Reference integral sliding-mode controller [18] (Laghrouche, Plestan, Glumineau 2007): the wrapper around the generated kernels. */
 #include "ism3.h"
 
 #include <float.h>
@@ -12,24 +12,10 @@
 #include <stdbool.h>
 #include <stddef.h>
 
-/* The CasADi kernels are compiled inside this translation unit with their entry points
- * made static, so the library exports only the API of ism3.h. CasADi's template code
- * leaves some parameters unused (iw, w, mem), hence the narrow pragma. */
+/* The kernels (codegen/emit.py) are compiled inside this translation unit with their entry
+ * points made static, so the library exports only the API of ism3.h. */
 #define CASADI_SYMBOL_EXPORT static inline
-#if defined(__GNUC__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-parameter"
-#endif
 #include "ism3_kernel.inc"
-#if defined(__GNUC__)
-#pragma GCC diagnostic pop
-#endif
-
-/* Kernel arguments: one pointer per struct field, in the kernels' input order. */
-#define ISM3_NARG 47
-#define ISM3_NRES 27
-#define ISM3_INIT_NARG 34
-#define ISM3_INIT_NRES 15
 
 const ism3_params ism3_params_default = {
     150.0, /* K_ism */
@@ -101,64 +87,79 @@ uint32_t ism3_params_check(const ism3_params *par)
     return ok ? 0u : ISM3_STATUS_PARAM_INVALID;
 }
 
-/* Whether the kernel's new state, outputs and status are all finite (and the status a bit sum). */
-static bool ism3_result_finite(const ism3_x *x, const ism3_output *out, ism3_real kernel_status)
+/* Whether v is a whole number a uint32_t holds: an integer field of the state as a kernel wrote it. The
+ * cast is defined once v is in [0, 2^32) (C99 6.3.1.4), and cheaper than floor(), a libm call on x86-64. */
+static bool ism3_whole(ism3_real v)
 {
-    bool ok = (kernel_status >= 0.0) && (kernel_status <= (ism3_real)ISM3_STATUS_KERNEL_MASK);
-    int i;
+    return (v >= 0.0) && (v < 4294967296.0) && ((ism3_real)(uint32_t)v == v);
+}
 
-    ok = ok && ism3_finite(x->k);
-    for (i = 0; i < 3; ++i) { ok = ok && ism3_finite(x->delta[i]); }
-    ok = ok && ism3_finite(x->s_mem);
-    ok = ok && ism3_finite(x->v1);
-    ok = ok && ism3_finite(x->u_prev);
-    ok = ok && ism3_finite(x->N_F);
-    ok = ok && ism3_finite(x->z_prev);
-    ok = ok && ism3_finite(x->y_ref_prev);
-    ok = ok && ism3_finite(x->mode);
-    ok = ok && ism3_finite(x->y_hat);
-    ok = ok && ism3_finite(x->v_hat);
-    ok = ok && ism3_finite(x->a_hat);
-    ok = ok && ism3_finite(x->w_hat);
-    ok = ok && ism3_finite(x->dw_hat);
-    ok = ok && ism3_finite(out->u);
-    ok = ok && ism3_finite(out->sigma);
-    ok = ok && ism3_finite(out->dsigma);
-    ok = ok && ism3_finite(out->ddsigma);
-    ok = ok && ism3_finite(out->e);
-    ok = ok && ism3_finite(out->z);
-    ok = ok && ism3_finite(out->u_n);
-    ok = ok && ism3_finite(out->u_d);
-    ok = ok && ism3_finite(out->Phi);
-    ok = ok && ism3_finite(out->Psi);
-    ok = ok && ism3_finite(out->u_tilde);
-    ok = ok && ism3_finite(out->u_raw);
+uint32_t ism3_x_reals(const ism3_x *x, ism3_real xr[ISM3_NX])
+{
+    uint32_t status = ISM3_STATUS_NULL_ARG;
+    uint32_t i;
+
+    if ((x != NULL) && (xr != NULL)) {
+        xr[0] = (ism3_real)x->k;
+        for (i = 0u; i < 3u; ++i) { xr[1u + i] = x->delta[i]; }
+        xr[4] = x->s_mem;
+        xr[5] = x->v1;
+        xr[6] = x->u_prev;
+        xr[7] = (ism3_real)x->N_F;
+        xr[8] = x->z_prev;
+        xr[9] = x->y_ref_prev;
+        xr[10] = (ism3_real)x->mode;
+        xr[11] = x->y_hat;
+        xr[12] = x->v_hat;
+        xr[13] = x->a_hat;
+        xr[14] = x->w_hat;
+        xr[15] = x->dw_hat;
+        status = 0u;
+    }
     (void)i;
+    return status;
+}
+
+/* The kernels' new state into the struct; xr passed ism3_x_valid. */
+static void ism3_x_store(ism3_x *x, const ism3_real xr[ISM3_NX])
+{
+    uint32_t i;
+
+    x->k = (uint32_t)xr[0];
+    for (i = 0u; i < 3u; ++i) { x->delta[i] = xr[1u + i]; }
+    x->s_mem = xr[4];
+    x->v1 = xr[5];
+    x->u_prev = xr[6];
+    x->N_F = (uint32_t)xr[7];
+    x->z_prev = xr[8];
+    x->y_ref_prev = xr[9];
+    x->mode = (uint32_t)xr[10];
+    x->y_hat = xr[11];
+    x->v_hat = xr[12];
+    x->a_hat = xr[13];
+    x->w_hat = xr[14];
+    x->dw_hat = xr[15];
+    (void)i;
+}
+
+/* Whether a kernel's new state is finite, its integer fields whole, and its status a sum of kernel bits. */
+static bool ism3_x_valid(const ism3_real xr[ISM3_NX], ism3_real kernel_status)
+{
+    const ism3_real zero = (((((xr[0] * 0.0) + (xr[1] * 0.0)) + ((xr[2] * 0.0) + (xr[3] * 0.0))) + (((xr[4] * 0.0) + (xr[5] * 0.0)) + ((xr[6] * 0.0) + (xr[7] * 0.0)))) + ((((xr[8] * 0.0) + (xr[9] * 0.0)) + ((xr[10] * 0.0) + (xr[11] * 0.0))) + (((xr[12] * 0.0) + (xr[13] * 0.0)) + ((xr[14] * 0.0) + (xr[15] * 0.0))))); /* codegen.c_text.zero_sum: 0, or NaN for a non-finite entry */
+    bool ok = (zero == 0.0) && (kernel_status >= 0.0) && (kernel_status <= (ism3_real)ISM3_STATUS_KERNEL_MASK);
+
+    ok = ok && ism3_whole(xr[0]); /* k */
+    ok = ok && ism3_whole(xr[7]); /* N_F */
+    ok = ok && ism3_whole(xr[10]); /* mode */
     return ok;
 }
 
-/* The same for init's state and status. */
-static bool ism3_init_finite(const ism3_x *x, ism3_real kernel_status)
+/* Whether the step's outputs are finite. */
+static bool ism3_out_finite(const ism3_output *out)
 {
-    bool ok = (kernel_status >= 0.0) && (kernel_status <= (ism3_real)ISM3_STATUS_KERNEL_MASK);
-    int i;
+    const ism3_real zero = (((((out->u * 0.0) + (out->sigma * 0.0)) + ((out->dsigma * 0.0) + (out->ddsigma * 0.0))) + (((out->e * 0.0) + (out->z * 0.0)) + ((out->u_n * 0.0) + (out->u_d * 0.0)))) + (((out->Phi * 0.0) + (out->Psi * 0.0)) + ((out->u_tilde * 0.0) + (out->u_raw * 0.0))));
 
-    ok = ok && ism3_finite(x->k);
-    for (i = 0; i < 3; ++i) { ok = ok && ism3_finite(x->delta[i]); }
-    ok = ok && ism3_finite(x->s_mem);
-    ok = ok && ism3_finite(x->v1);
-    ok = ok && ism3_finite(x->u_prev);
-    ok = ok && ism3_finite(x->N_F);
-    ok = ok && ism3_finite(x->z_prev);
-    ok = ok && ism3_finite(x->y_ref_prev);
-    ok = ok && ism3_finite(x->mode);
-    ok = ok && ism3_finite(x->y_hat);
-    ok = ok && ism3_finite(x->v_hat);
-    ok = ok && ism3_finite(x->a_hat);
-    ok = ok && ism3_finite(x->w_hat);
-    ok = ok && ism3_finite(x->dw_hat);
-    (void)i;
-    return ok;
+    return zero == 0.0;
 }
 
 static void ism3_output_zero(ism3_output *out, uint32_t status)
@@ -181,9 +182,7 @@ static void ism3_output_zero(ism3_output *out, uint32_t status)
 uint32_t ism3_init(ism3_state *state, const ism3_params *par, ism3_real t_F, const ism3_meas *meas,
                    const ism3_ref *ref)
 {
-    const ism3_real *arg[ISM3_INIT_NARG];
-    ism3_real *res[ISM3_INIT_NRES];
-    ism3_x x_next;
+    ism3_real x_next[ISM3_NX];
     ism3_real kernel_status = 0.0;
     uint32_t status;
 
@@ -198,60 +197,11 @@ uint32_t ism3_init(ism3_state *state, const ism3_params *par, ism3_real t_F, con
     if (status != 0u) {
         return status;
     }
-    arg[0] = &t_F;
-    arg[1] = &meas->p_N;
-    arg[2] = &meas->p_P;
-    arg[3] = &meas->v;
-    arg[4] = &meas->y;
-    arg[5] = &meas->a;
-    arg[6] = &ref->y_ref;
-    arg[7] = &ref->dy_ref;
-    arg[8] = &ref->ddy_ref;
-    arg[9] = &ref->dddy_ref;
-    arg[10] = &par->K_ism;
-    arg[11] = &par->phi_floor;
-    arg[12] = par->K_fb;
-    arg[13] = par->E_delta;
-    arg[14] = par->A_cl;
-    arg[15] = par->GS;
-    arg[16] = par->S;
-    arg[17] = par->L_eso;
-    arg[18] = &par->guard_p_lo;
-    arg[19] = &par->guard_p_hi;
-    arg[20] = &par->guard_y_abs;
-    arg[21] = &par->guard_y_ref_abs;
-    arg[22] = &par->guard_dy_ref_abs;
-    arg[23] = &par->guard_ddy_ref_abs;
-    arg[24] = &par->guard_dddy_ref_abs;
-    arg[25] = &par->guard_ref_jump;
-    arg[26] = &par->b_v;
-    arg[27] = &par->F_c;
-    arg[28] = &par->F_s;
-    arg[29] = &par->v_s;
-    arg[30] = &par->v_w;
-    arg[31] = &par->p_N_offset;
-    arg[32] = &par->p_P_offset;
-    arg[33] = &par->p_s;
-    res[0] = &x_next.k;
-    res[1] = x_next.delta;
-    res[2] = &x_next.s_mem;
-    res[3] = &x_next.v1;
-    res[4] = &x_next.u_prev;
-    res[5] = &x_next.N_F;
-    res[6] = &x_next.z_prev;
-    res[7] = &x_next.y_ref_prev;
-    res[8] = &x_next.mode;
-    res[9] = &x_next.y_hat;
-    res[10] = &x_next.v_hat;
-    res[11] = &x_next.a_hat;
-    res[12] = &x_next.w_hat;
-    res[13] = &x_next.dw_hat;
-    res[14] = &kernel_status;
-    (void)ism3_cs_init(arg, res, 0, 0, 0); /* an SX kernel always returns 0 */
-    if (!ism3_init_finite(&x_next, kernel_status)) {
+    ism3_cs_init(t_F, meas, ref, par, x_next, &kernel_status);
+    if (!ism3_x_valid(x_next, kernel_status)) {
         return ISM3_STATUS_NONFINITE;
     }
-    state->x = x_next;
+    ism3_x_store(&state->x, x_next);
     state->par = par;
     state->ready = ISM3_READY;
     return (uint32_t)kernel_status; /* a sum of distinct bits: exact in the real type */
@@ -278,10 +228,9 @@ uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref
     static const ism3_ref ref_missing = {NAN, NAN, NAN, NAN};
     const ism3_meas *m = meas; /* the sample the kernels read */
     const ism3_ref *r = ref;
-    const ism3_real *arg[ISM3_NARG];
-    ism3_real *res[ISM3_NRES];
     const ism3_params *par;
-    ism3_x x_next;
+    ism3_real xi[3]; /* the state's integers as the kernels read them */
+    ism3_real x_next[ISM3_NX];
     ism3_real normal = 0.0;
     ism3_real kernel_status = 0.0;
     uint32_t status = 0u;
@@ -306,95 +255,23 @@ uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref
         status |= ISM3_STATUS_NULL_ARG;
     }
     par = state->par;
-    arg[0] = &state->x.k;
-    arg[1] = state->x.delta;
-    arg[2] = &state->x.s_mem;
-    arg[3] = &state->x.v1;
-    arg[4] = &state->x.u_prev;
-    arg[5] = &state->x.N_F;
-    arg[6] = &state->x.z_prev;
-    arg[7] = &state->x.y_ref_prev;
-    arg[8] = &state->x.mode;
-    arg[9] = &state->x.y_hat;
-    arg[10] = &state->x.v_hat;
-    arg[11] = &state->x.a_hat;
-    arg[12] = &state->x.w_hat;
-    arg[13] = &state->x.dw_hat;
-    arg[14] = &m->p_N;
-    arg[15] = &m->p_P;
-    arg[16] = &m->v;
-    arg[17] = &m->y;
-    arg[18] = &m->a;
-    arg[19] = &r->y_ref;
-    arg[20] = &r->dy_ref;
-    arg[21] = &r->ddy_ref;
-    arg[22] = &r->dddy_ref;
-    arg[23] = &par->K_ism;
-    arg[24] = &par->phi_floor;
-    arg[25] = par->K_fb;
-    arg[26] = par->E_delta;
-    arg[27] = par->A_cl;
-    arg[28] = par->GS;
-    arg[29] = par->S;
-    arg[30] = par->L_eso;
-    arg[31] = &par->guard_p_lo;
-    arg[32] = &par->guard_p_hi;
-    arg[33] = &par->guard_y_abs;
-    arg[34] = &par->guard_y_ref_abs;
-    arg[35] = &par->guard_dy_ref_abs;
-    arg[36] = &par->guard_ddy_ref_abs;
-    arg[37] = &par->guard_dddy_ref_abs;
-    arg[38] = &par->guard_ref_jump;
-    arg[39] = &par->b_v;
-    arg[40] = &par->F_c;
-    arg[41] = &par->F_s;
-    arg[42] = &par->v_s;
-    arg[43] = &par->v_w;
-    arg[44] = &par->p_N_offset;
-    arg[45] = &par->p_P_offset;
-    arg[46] = &par->p_s;
+    xi[0] = (ism3_real)state->x.k;
+    xi[1] = (ism3_real)state->x.N_F;
+    xi[2] = (ism3_real)state->x.mode;
     /* The verdict picks the kernel: the normal path's omits the guard's stand-ins, the
      * fallback, the recovery law and the contact handling, which the full one adds. */
-    res[0] = &normal;
-    (void)ism3_cs_verdict(arg, res, 0, 0, 0);
-    res[0] = &out->u;
-    res[1] = &x_next.k;
-    res[2] = x_next.delta;
-    res[3] = &x_next.s_mem;
-    res[4] = &x_next.v1;
-    res[5] = &x_next.u_prev;
-    res[6] = &x_next.N_F;
-    res[7] = &x_next.z_prev;
-    res[8] = &x_next.y_ref_prev;
-    res[9] = &x_next.mode;
-    res[10] = &x_next.y_hat;
-    res[11] = &x_next.v_hat;
-    res[12] = &x_next.a_hat;
-    res[13] = &x_next.w_hat;
-    res[14] = &x_next.dw_hat;
-    res[15] = &out->sigma;
-    res[16] = &out->dsigma;
-    res[17] = &out->ddsigma;
-    res[18] = &out->e;
-    res[19] = &out->z;
-    res[20] = &out->u_n;
-    res[21] = &out->u_d;
-    res[22] = &out->Phi;
-    res[23] = &out->Psi;
-    res[24] = &out->u_tilde;
-    res[25] = &out->u_raw;
-    res[26] = &kernel_status;
+    ism3_cs_verdict(&state->x, xi, m, r, par, &normal);
     if (normal != 0.0) {
-        (void)ism3_cs_plan(arg, res, 0, 0, 0);
+        ism3_cs_plan(&state->x, xi, m, r, par, out, x_next, &kernel_status);
     } else {
-        (void)ism3_cs_full(arg, res, 0, 0, 0);
+        ism3_cs_full(&state->x, xi, m, r, par, out, x_next, &kernel_status);
     }
-    if (!ism3_result_finite(&x_next, out, kernel_status)) {
+    if (!(ism3_x_valid(x_next, kernel_status) && ism3_out_finite(out))) {
         status |= ISM3_STATUS_NONFINITE;
         ism3_output_zero(out, status);
         return status;
     }
-    state->x = x_next; /* not written in place: the kernel reads the state while it writes */
+    ism3_x_store(&state->x, x_next); /* not written in place: the kernel reads the state while it writes */
     status |= (uint32_t)kernel_status;
     out->status = status;
     return status;
@@ -403,7 +280,11 @@ uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref
 const ism3_identity *ism3_identify(void)
 {
     static const ism3_identity identity = {
-        ISM3_GENERATOR_VERSION, ISM3_CASADI_VERSION, ISM3_PARAMS_DIGEST, ISM3_REAL_BITS,
+        /* ISM3_GENERATOR_VERSION, ISM3_CASADI_VERSION, ISM3_PARAMS_DIGEST */
+        {'0', '.', '1', '.', '0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0'},
+        {'3', '.', '8', '.', '2', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0'},
+        {'0', 'f', 'a', '8', '0', '9', '7', 'e', 'b', 'a', '8', 'f', '9', '8', '6', 'b', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0'},
+        ISM3_REAL_BITS,
         (uint32_t)sizeof(ism3_state), 574u, 716u
     };
     return &identity;

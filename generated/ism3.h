@@ -10,7 +10,7 @@
  * Usage, one controller instance per actuator (the caller owns all memory;
  * no heap, no globals written, re-entrant):
  *
- *     ism3_state st;          // caller-owned, persistent: ism3_x (128 B), a parameter pointer and a ready word
+ *     ism3_state st;          // caller-owned, persistent: ism3_x (120 B), a parameter pointer and a ready word
  *     ism3_output out;
  *     uint32_t s = ism3_init(&st, &ism3_params_default, ISM3_T_F_NOMINAL, &meas0, &ref0);  // once, at t = 0
  *     if (s & ISM3_STATUS_FAULT_MASK) { ... }   // bad first sample, parameters or pointer
@@ -107,23 +107,26 @@ typedef struct {
     ism3_real dddy_ref;        /* m/s^3 */
 } ism3_ref;
 
-/* The controller's state: written by ism3_init, advanced by ism3_step. */
+/* The controller's state: written by ism3_init, advanced by ism3_step. The integer fields come
+ * last (no padding between fields); ism3_x_reals gives the state as the kernels see it. */
 typedef struct {
-    ism3_real k;               /* samples */
     ism3_real delta[3];        /* m/s^5, m/s^4, m/s^3 */
     ism3_real s_mem;           /* m/s^2 */
     ism3_real v1;              /* m/s^3 */
     ism3_real u_prev;          /* V */
-    ism3_real N_F;             /* samples */
     ism3_real z_prev;          /* m/s^3 */
     ism3_real y_ref_prev;      /* m */
-    ism3_real mode;            /* 1 */
     ism3_real y_hat;           /* m */
     ism3_real v_hat;           /* m/s */
     ism3_real a_hat;           /* m/s^2 */
     ism3_real w_hat;           /* m/s^3 */
     ism3_real dw_hat;          /* m/s^4 */
+    uint32_t k;                /* samples */
+    uint32_t N_F;              /* samples */
+    uint32_t mode;             /* 1: 0 = plan, 1 = recovery law, 2 = recovery after a fallback */
 } ism3_x;
+
+#define ISM3_NX 16u /* reals in the kernels' state vector */
 
 /* Run-time tunable parameters (design.tunable). ism3_params_default holds the values
  * of design/actuator.toml; 3 x 3 matrices are column-major. */
@@ -154,7 +157,7 @@ typedef struct {
     ism3_real p_s;             /* Pa: supply pressure of the flow model, in the certified [valve.p_s_min, valve.p_s] */
 } ism3_params;
 
-/* Persistent per-instance data: ism3_x (128 B), a parameter pointer and a ready word. */
+/* Persistent per-instance data: ism3_x (120 B), a parameter pointer and a ready word. */
 typedef struct {
     ism3_x x;                  /* the controller's state */
     const ism3_params *par;    /* parameters in use, validated by init / set_params */
@@ -181,7 +184,7 @@ typedef struct {
 } ism3_output;
 
 /* What ism3_identify() returns. */
-typedef struct {               /* strings inline, not pointers: the object stays read-only */
+typedef struct {               /* strings inline, not pointers: the object stays read-only, no relocation */
     char generator_version[24]; /* ISM3_GENERATOR_VERSION */
     char casadi_version[24];    /* ISM3_CASADI_VERSION */
     char params_digest[24];     /* ISM3_PARAMS_DIGEST: the parameters of ism3_params_default */
@@ -209,6 +212,10 @@ uint32_t ism3_set_params(ism3_state *state, const ism3_params *par);
 /* One control sample: computes out->u [V] and the diagnostics, advances the state
  * by ISM3_TS (not with ISM3_STATUS_NONFINITE). Returns the status word (also in out->status). */
 uint32_t ism3_step(ism3_state *state, const ism3_meas *meas, const ism3_ref *ref, ism3_output *out);
+
+/* The state as the kernels' vector of ISM3_NX reals (the integer fields widened, exact), in the order of
+ * design.signals.STATE_NAMES: for logs and for comparing runs. NULL: ISM3_STATUS_NULL_ARG. */
+uint32_t ism3_x_reals(const ism3_x *x, ism3_real xr[ISM3_NX]);
 
 /* Generator, CasADi version and parameter digest of this code. */
 const ism3_identity *ism3_identify(void);

@@ -4,7 +4,7 @@
  * Ops: step 616 instructions on the normal path (verdict 63 + plan 553), 880 on a rare path (verdict + full 817); init 5918.
  * Parameters: design/actuator.toml, digest 0fa8097eba8f986b.
  */
-/* Proposed third-order sliding-mode controller (paper eqs. (4), (14), (15)): the wrapper around the CasADi kernels. */
+/* Proposed third-order sliding-mode controller (paper eqs. (4), (14), (15)): the wrapper around the generated kernels. */
 #include "pt3sm.h"
 
 #include <float.h>
@@ -12,24 +12,10 @@
 #include <stdbool.h>
 #include <stddef.h>
 
-/* The CasADi kernels are compiled inside this translation unit with their entry points
- * made static, so the library exports only the API of pt3sm.h. CasADi's template code
- * leaves some parameters unused (iw, w, mem), hence the narrow pragma. */
+/* The kernels (codegen/emit.py) are compiled inside this translation unit with their entry
+ * points made static, so the library exports only the API of pt3sm.h. */
 #define CASADI_SYMBOL_EXPORT static inline
-#if defined(__GNUC__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-parameter"
-#endif
 #include "pt3sm_kernel.inc"
-#if defined(__GNUC__)
-#pragma GCC diagnostic pop
-#endif
-
-/* Kernel arguments: one pointer per struct field, in the kernels' input order. */
-#define PT3SM_NARG 60
-#define PT3SM_NRES 27
-#define PT3SM_INIT_NARG 47
-#define PT3SM_INIT_NRES 15
 
 const pt3sm_params pt3sm_params_default = {
     1010.0, /* k1 */
@@ -131,64 +117,79 @@ uint32_t pt3sm_params_check(const pt3sm_params *par)
     return ok ? 0u : PT3SM_STATUS_PARAM_INVALID;
 }
 
-/* Whether the kernel's new state, outputs and status are all finite (and the status a bit sum). */
-static bool pt3sm_result_finite(const pt3sm_x *x, const pt3sm_output *out, pt3sm_real kernel_status)
+/* Whether v is a whole number a uint32_t holds: an integer field of the state as a kernel wrote it. The
+ * cast is defined once v is in [0, 2^32) (C99 6.3.1.4), and cheaper than floor(), a libm call on x86-64. */
+static bool pt3sm_whole(pt3sm_real v)
 {
-    bool ok = (kernel_status >= 0.0) && (kernel_status <= (pt3sm_real)PT3SM_STATUS_KERNEL_MASK);
-    int i;
+    return (v >= 0.0) && (v < 4294967296.0) && ((pt3sm_real)(uint32_t)v == v);
+}
 
-    ok = ok && pt3sm_finite(x->k);
-    for (i = 0; i < 3; ++i) { ok = ok && pt3sm_finite(x->delta[i]); }
-    ok = ok && pt3sm_finite(x->s_mem);
-    ok = ok && pt3sm_finite(x->v1);
-    ok = ok && pt3sm_finite(x->u_prev);
-    ok = ok && pt3sm_finite(x->N_F);
-    ok = ok && pt3sm_finite(x->z_prev);
-    ok = ok && pt3sm_finite(x->y_ref_prev);
-    ok = ok && pt3sm_finite(x->mode);
-    ok = ok && pt3sm_finite(x->y_hat);
-    ok = ok && pt3sm_finite(x->v_hat);
-    ok = ok && pt3sm_finite(x->a_hat);
-    ok = ok && pt3sm_finite(x->w_hat);
-    ok = ok && pt3sm_finite(x->dw_hat);
-    ok = ok && pt3sm_finite(out->u);
-    ok = ok && pt3sm_finite(out->sigma);
-    ok = ok && pt3sm_finite(out->dsigma);
-    ok = ok && pt3sm_finite(out->ddsigma);
-    ok = ok && pt3sm_finite(out->e);
-    ok = ok && pt3sm_finite(out->z);
-    ok = ok && pt3sm_finite(out->u_n);
-    ok = ok && pt3sm_finite(out->u_d);
-    ok = ok && pt3sm_finite(out->Phi);
-    ok = ok && pt3sm_finite(out->Psi);
-    ok = ok && pt3sm_finite(out->u_tilde);
-    ok = ok && pt3sm_finite(out->u_raw);
+uint32_t pt3sm_x_reals(const pt3sm_x *x, pt3sm_real xr[PT3SM_NX])
+{
+    uint32_t status = PT3SM_STATUS_NULL_ARG;
+    uint32_t i;
+
+    if ((x != NULL) && (xr != NULL)) {
+        xr[0] = (pt3sm_real)x->k;
+        for (i = 0u; i < 3u; ++i) { xr[1u + i] = x->delta[i]; }
+        xr[4] = x->s_mem;
+        xr[5] = x->v1;
+        xr[6] = x->u_prev;
+        xr[7] = (pt3sm_real)x->N_F;
+        xr[8] = x->z_prev;
+        xr[9] = x->y_ref_prev;
+        xr[10] = (pt3sm_real)x->mode;
+        xr[11] = x->y_hat;
+        xr[12] = x->v_hat;
+        xr[13] = x->a_hat;
+        xr[14] = x->w_hat;
+        xr[15] = x->dw_hat;
+        status = 0u;
+    }
     (void)i;
+    return status;
+}
+
+/* The kernels' new state into the struct; xr passed pt3sm_x_valid. */
+static void pt3sm_x_store(pt3sm_x *x, const pt3sm_real xr[PT3SM_NX])
+{
+    uint32_t i;
+
+    x->k = (uint32_t)xr[0];
+    for (i = 0u; i < 3u; ++i) { x->delta[i] = xr[1u + i]; }
+    x->s_mem = xr[4];
+    x->v1 = xr[5];
+    x->u_prev = xr[6];
+    x->N_F = (uint32_t)xr[7];
+    x->z_prev = xr[8];
+    x->y_ref_prev = xr[9];
+    x->mode = (uint32_t)xr[10];
+    x->y_hat = xr[11];
+    x->v_hat = xr[12];
+    x->a_hat = xr[13];
+    x->w_hat = xr[14];
+    x->dw_hat = xr[15];
+    (void)i;
+}
+
+/* Whether a kernel's new state is finite, its integer fields whole, and its status a sum of kernel bits. */
+static bool pt3sm_x_valid(const pt3sm_real xr[PT3SM_NX], pt3sm_real kernel_status)
+{
+    const pt3sm_real zero = (((((xr[0] * 0.0) + (xr[1] * 0.0)) + ((xr[2] * 0.0) + (xr[3] * 0.0))) + (((xr[4] * 0.0) + (xr[5] * 0.0)) + ((xr[6] * 0.0) + (xr[7] * 0.0)))) + ((((xr[8] * 0.0) + (xr[9] * 0.0)) + ((xr[10] * 0.0) + (xr[11] * 0.0))) + (((xr[12] * 0.0) + (xr[13] * 0.0)) + ((xr[14] * 0.0) + (xr[15] * 0.0))))); /* codegen.c_text.zero_sum: 0, or NaN for a non-finite entry */
+    bool ok = (zero == 0.0) && (kernel_status >= 0.0) && (kernel_status <= (pt3sm_real)PT3SM_STATUS_KERNEL_MASK);
+
+    ok = ok && pt3sm_whole(xr[0]); /* k */
+    ok = ok && pt3sm_whole(xr[7]); /* N_F */
+    ok = ok && pt3sm_whole(xr[10]); /* mode */
     return ok;
 }
 
-/* The same for init's state and status. */
-static bool pt3sm_init_finite(const pt3sm_x *x, pt3sm_real kernel_status)
+/* Whether the step's outputs are finite. */
+static bool pt3sm_out_finite(const pt3sm_output *out)
 {
-    bool ok = (kernel_status >= 0.0) && (kernel_status <= (pt3sm_real)PT3SM_STATUS_KERNEL_MASK);
-    int i;
+    const pt3sm_real zero = (((((out->u * 0.0) + (out->sigma * 0.0)) + ((out->dsigma * 0.0) + (out->ddsigma * 0.0))) + (((out->e * 0.0) + (out->z * 0.0)) + ((out->u_n * 0.0) + (out->u_d * 0.0)))) + (((out->Phi * 0.0) + (out->Psi * 0.0)) + ((out->u_tilde * 0.0) + (out->u_raw * 0.0))));
 
-    ok = ok && pt3sm_finite(x->k);
-    for (i = 0; i < 3; ++i) { ok = ok && pt3sm_finite(x->delta[i]); }
-    ok = ok && pt3sm_finite(x->s_mem);
-    ok = ok && pt3sm_finite(x->v1);
-    ok = ok && pt3sm_finite(x->u_prev);
-    ok = ok && pt3sm_finite(x->N_F);
-    ok = ok && pt3sm_finite(x->z_prev);
-    ok = ok && pt3sm_finite(x->y_ref_prev);
-    ok = ok && pt3sm_finite(x->mode);
-    ok = ok && pt3sm_finite(x->y_hat);
-    ok = ok && pt3sm_finite(x->v_hat);
-    ok = ok && pt3sm_finite(x->a_hat);
-    ok = ok && pt3sm_finite(x->w_hat);
-    ok = ok && pt3sm_finite(x->dw_hat);
-    (void)i;
-    return ok;
+    return zero == 0.0;
 }
 
 static void pt3sm_output_zero(pt3sm_output *out, uint32_t status)
@@ -211,9 +212,7 @@ static void pt3sm_output_zero(pt3sm_output *out, uint32_t status)
 uint32_t pt3sm_init(pt3sm_state *state, const pt3sm_params *par, pt3sm_real t_F, const pt3sm_meas *meas,
                    const pt3sm_ref *ref)
 {
-    const pt3sm_real *arg[PT3SM_INIT_NARG];
-    pt3sm_real *res[PT3SM_INIT_NRES];
-    pt3sm_x x_next;
+    pt3sm_real x_next[PT3SM_NX];
     pt3sm_real kernel_status = 0.0;
     uint32_t status;
 
@@ -228,73 +227,11 @@ uint32_t pt3sm_init(pt3sm_state *state, const pt3sm_params *par, pt3sm_real t_F,
     if (status != 0u) {
         return status;
     }
-    arg[0] = &t_F;
-    arg[1] = &meas->p_N;
-    arg[2] = &meas->p_P;
-    arg[3] = &meas->v;
-    arg[4] = &meas->y;
-    arg[5] = &meas->a;
-    arg[6] = &ref->y_ref;
-    arg[7] = &ref->dy_ref;
-    arg[8] = &ref->ddy_ref;
-    arg[9] = &ref->dddy_ref;
-    arg[10] = &par->k1;
-    arg[11] = &par->k2;
-    arg[12] = &par->z_extrapolation;
-    arg[13] = &par->phi_floor;
-    arg[14] = par->K_fb;
-    arg[15] = par->E_delta;
-    arg[16] = par->A_cl;
-    arg[17] = par->GS;
-    arg[18] = par->S;
-    arg[19] = par->K_replan;
-    arg[20] = &par->N_replan;
-    arg[21] = par->L_eso;
-    arg[22] = &par->guard_p_lo;
-    arg[23] = &par->guard_p_hi;
-    arg[24] = &par->guard_y_abs;
-    arg[25] = &par->guard_y_ref_abs;
-    arg[26] = &par->guard_dy_ref_abs;
-    arg[27] = &par->guard_ddy_ref_abs;
-    arg[28] = &par->guard_dddy_ref_abs;
-    arg[29] = &par->guard_ref_jump;
-    arg[30] = &par->rec_k_p;
-    arg[31] = &par->rec_k_v;
-    arg[32] = &par->rec_k_a;
-    arg[33] = &par->rec_v_lim;
-    arg[34] = &par->rec_a_lim;
-    arg[35] = &par->rec_exit_sigma;
-    arg[36] = &par->rec_exit_dsigma;
-    arg[37] = &par->rec_exit_ddsigma;
-    arg[38] = &par->rec_y_contact;
-    arg[39] = &par->b_v;
-    arg[40] = &par->F_c;
-    arg[41] = &par->F_s;
-    arg[42] = &par->v_s;
-    arg[43] = &par->v_w;
-    arg[44] = &par->p_N_offset;
-    arg[45] = &par->p_P_offset;
-    arg[46] = &par->p_s;
-    res[0] = &x_next.k;
-    res[1] = x_next.delta;
-    res[2] = &x_next.s_mem;
-    res[3] = &x_next.v1;
-    res[4] = &x_next.u_prev;
-    res[5] = &x_next.N_F;
-    res[6] = &x_next.z_prev;
-    res[7] = &x_next.y_ref_prev;
-    res[8] = &x_next.mode;
-    res[9] = &x_next.y_hat;
-    res[10] = &x_next.v_hat;
-    res[11] = &x_next.a_hat;
-    res[12] = &x_next.w_hat;
-    res[13] = &x_next.dw_hat;
-    res[14] = &kernel_status;
-    (void)pt3sm_cs_init(arg, res, 0, 0, 0); /* an SX kernel always returns 0 */
-    if (!pt3sm_init_finite(&x_next, kernel_status)) {
+    pt3sm_cs_init(t_F, meas, ref, par, x_next, &kernel_status);
+    if (!pt3sm_x_valid(x_next, kernel_status)) {
         return PT3SM_STATUS_NONFINITE;
     }
-    state->x = x_next;
+    pt3sm_x_store(&state->x, x_next);
     state->par = par;
     state->ready = PT3SM_READY;
     return (uint32_t)kernel_status; /* a sum of distinct bits: exact in the real type */
@@ -321,10 +258,9 @@ uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref 
     static const pt3sm_ref ref_missing = {NAN, NAN, NAN, NAN};
     const pt3sm_meas *m = meas; /* the sample the kernels read */
     const pt3sm_ref *r = ref;
-    const pt3sm_real *arg[PT3SM_NARG];
-    pt3sm_real *res[PT3SM_NRES];
     const pt3sm_params *par;
-    pt3sm_x x_next;
+    pt3sm_real xi[3]; /* the state's integers as the kernels read them */
+    pt3sm_real x_next[PT3SM_NX];
     pt3sm_real normal = 0.0;
     pt3sm_real kernel_status = 0.0;
     uint32_t status = 0u;
@@ -349,108 +285,23 @@ uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref 
         status |= PT3SM_STATUS_NULL_ARG;
     }
     par = state->par;
-    arg[0] = &state->x.k;
-    arg[1] = state->x.delta;
-    arg[2] = &state->x.s_mem;
-    arg[3] = &state->x.v1;
-    arg[4] = &state->x.u_prev;
-    arg[5] = &state->x.N_F;
-    arg[6] = &state->x.z_prev;
-    arg[7] = &state->x.y_ref_prev;
-    arg[8] = &state->x.mode;
-    arg[9] = &state->x.y_hat;
-    arg[10] = &state->x.v_hat;
-    arg[11] = &state->x.a_hat;
-    arg[12] = &state->x.w_hat;
-    arg[13] = &state->x.dw_hat;
-    arg[14] = &m->p_N;
-    arg[15] = &m->p_P;
-    arg[16] = &m->v;
-    arg[17] = &m->y;
-    arg[18] = &m->a;
-    arg[19] = &r->y_ref;
-    arg[20] = &r->dy_ref;
-    arg[21] = &r->ddy_ref;
-    arg[22] = &r->dddy_ref;
-    arg[23] = &par->k1;
-    arg[24] = &par->k2;
-    arg[25] = &par->z_extrapolation;
-    arg[26] = &par->phi_floor;
-    arg[27] = par->K_fb;
-    arg[28] = par->E_delta;
-    arg[29] = par->A_cl;
-    arg[30] = par->GS;
-    arg[31] = par->S;
-    arg[32] = par->K_replan;
-    arg[33] = &par->N_replan;
-    arg[34] = par->L_eso;
-    arg[35] = &par->guard_p_lo;
-    arg[36] = &par->guard_p_hi;
-    arg[37] = &par->guard_y_abs;
-    arg[38] = &par->guard_y_ref_abs;
-    arg[39] = &par->guard_dy_ref_abs;
-    arg[40] = &par->guard_ddy_ref_abs;
-    arg[41] = &par->guard_dddy_ref_abs;
-    arg[42] = &par->guard_ref_jump;
-    arg[43] = &par->rec_k_p;
-    arg[44] = &par->rec_k_v;
-    arg[45] = &par->rec_k_a;
-    arg[46] = &par->rec_v_lim;
-    arg[47] = &par->rec_a_lim;
-    arg[48] = &par->rec_exit_sigma;
-    arg[49] = &par->rec_exit_dsigma;
-    arg[50] = &par->rec_exit_ddsigma;
-    arg[51] = &par->rec_y_contact;
-    arg[52] = &par->b_v;
-    arg[53] = &par->F_c;
-    arg[54] = &par->F_s;
-    arg[55] = &par->v_s;
-    arg[56] = &par->v_w;
-    arg[57] = &par->p_N_offset;
-    arg[58] = &par->p_P_offset;
-    arg[59] = &par->p_s;
+    xi[0] = (pt3sm_real)state->x.k;
+    xi[1] = (pt3sm_real)state->x.N_F;
+    xi[2] = (pt3sm_real)state->x.mode;
     /* The verdict picks the kernel: the normal path's omits the guard's stand-ins, the
      * fallback, the recovery law and the contact handling, which the full one adds. */
-    res[0] = &normal;
-    (void)pt3sm_cs_verdict(arg, res, 0, 0, 0);
-    res[0] = &out->u;
-    res[1] = &x_next.k;
-    res[2] = x_next.delta;
-    res[3] = &x_next.s_mem;
-    res[4] = &x_next.v1;
-    res[5] = &x_next.u_prev;
-    res[6] = &x_next.N_F;
-    res[7] = &x_next.z_prev;
-    res[8] = &x_next.y_ref_prev;
-    res[9] = &x_next.mode;
-    res[10] = &x_next.y_hat;
-    res[11] = &x_next.v_hat;
-    res[12] = &x_next.a_hat;
-    res[13] = &x_next.w_hat;
-    res[14] = &x_next.dw_hat;
-    res[15] = &out->sigma;
-    res[16] = &out->dsigma;
-    res[17] = &out->ddsigma;
-    res[18] = &out->e;
-    res[19] = &out->z;
-    res[20] = &out->u_n;
-    res[21] = &out->u_d;
-    res[22] = &out->Phi;
-    res[23] = &out->Psi;
-    res[24] = &out->u_tilde;
-    res[25] = &out->u_raw;
-    res[26] = &kernel_status;
+    pt3sm_cs_verdict(&state->x, xi, m, r, par, &normal);
     if (normal != 0.0) {
-        (void)pt3sm_cs_plan(arg, res, 0, 0, 0);
+        pt3sm_cs_plan(&state->x, xi, m, r, par, out, x_next, &kernel_status);
     } else {
-        (void)pt3sm_cs_full(arg, res, 0, 0, 0);
+        pt3sm_cs_full(&state->x, xi, m, r, par, out, x_next, &kernel_status);
     }
-    if (!pt3sm_result_finite(&x_next, out, kernel_status)) {
+    if (!(pt3sm_x_valid(x_next, kernel_status) && pt3sm_out_finite(out))) {
         status |= PT3SM_STATUS_NONFINITE;
         pt3sm_output_zero(out, status);
         return status;
     }
-    state->x = x_next; /* not written in place: the kernel reads the state while it writes */
+    pt3sm_x_store(&state->x, x_next); /* not written in place: the kernel reads the state while it writes */
     status |= (uint32_t)kernel_status;
     out->status = status;
     return status;
@@ -459,7 +310,11 @@ uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref 
 const pt3sm_identity *pt3sm_identify(void)
 {
     static const pt3sm_identity identity = {
-        PT3SM_GENERATOR_VERSION, PT3SM_CASADI_VERSION, PT3SM_PARAMS_DIGEST, PT3SM_REAL_BITS,
+        /* PT3SM_GENERATOR_VERSION, PT3SM_CASADI_VERSION, PT3SM_PARAMS_DIGEST */
+        {'0', '.', '1', '.', '0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0'},
+        {'3', '.', '8', '.', '2', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0'},
+        {'0', 'f', 'a', '8', '0', '9', '7', 'e', 'b', 'a', '8', 'f', '9', '8', '6', 'b', '\0', '\0', '\0', '\0', '\0', '\0', '\0', '\0'},
+        PT3SM_REAL_BITS,
         (uint32_t)sizeof(pt3sm_state), 616u, 880u
     };
     return &identity;

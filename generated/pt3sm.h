@@ -10,7 +10,7 @@
  * Usage, one controller instance per actuator (the caller owns all memory;
  * no heap, no globals written, re-entrant):
  *
- *     pt3sm_state st;          // caller-owned, persistent: pt3sm_x (128 B), a parameter pointer and a ready word
+ *     pt3sm_state st;          // caller-owned, persistent: pt3sm_x (120 B), a parameter pointer and a ready word
  *     pt3sm_output out;
  *     uint32_t s = pt3sm_init(&st, &pt3sm_params_default, PT3SM_T_F_NOMINAL, &meas0, &ref0);  // once, at t = 0
  *     if (s & PT3SM_STATUS_FAULT_MASK) { ... }   // bad first sample, parameters or pointer
@@ -107,23 +107,26 @@ typedef struct {
     pt3sm_real dddy_ref;       /* m/s^3 */
 } pt3sm_ref;
 
-/* The controller's state: written by pt3sm_init, advanced by pt3sm_step. */
+/* The controller's state: written by pt3sm_init, advanced by pt3sm_step. The integer fields come
+ * last (no padding between fields); pt3sm_x_reals gives the state as the kernels see it. */
 typedef struct {
-    pt3sm_real k;              /* samples */
     pt3sm_real delta[3];       /* m/s^5, m/s^4, m/s^3 */
     pt3sm_real s_mem;          /* m/s^2 */
     pt3sm_real v1;             /* m/s^3 */
     pt3sm_real u_prev;         /* V */
-    pt3sm_real N_F;            /* samples */
     pt3sm_real z_prev;         /* m/s^3 */
     pt3sm_real y_ref_prev;     /* m */
-    pt3sm_real mode;           /* 1 */
     pt3sm_real y_hat;          /* m */
     pt3sm_real v_hat;          /* m/s */
     pt3sm_real a_hat;          /* m/s^2 */
     pt3sm_real w_hat;          /* m/s^3 */
     pt3sm_real dw_hat;         /* m/s^4 */
+    uint32_t k;                /* samples */
+    uint32_t N_F;              /* samples */
+    uint32_t mode;             /* 1: 0 = plan, 1 = recovery law, 2 = recovery after a fallback */
 } pt3sm_x;
+
+#define PT3SM_NX 16u /* reals in the kernels' state vector */
 
 /* Run-time tunable parameters (design.tunable). pt3sm_params_default holds the values
  * of design/actuator.toml; 3 x 3 matrices are column-major. */
@@ -167,7 +170,7 @@ typedef struct {
     pt3sm_real p_s;            /* Pa: supply pressure of the flow model, in the certified [valve.p_s_min, valve.p_s] */
 } pt3sm_params;
 
-/* Persistent per-instance data: pt3sm_x (128 B), a parameter pointer and a ready word. */
+/* Persistent per-instance data: pt3sm_x (120 B), a parameter pointer and a ready word. */
 typedef struct {
     pt3sm_x x;                  /* the controller's state */
     const pt3sm_params *par;    /* parameters in use, validated by init / set_params */
@@ -194,7 +197,7 @@ typedef struct {
 } pt3sm_output;
 
 /* What pt3sm_identify() returns. */
-typedef struct {               /* strings inline, not pointers: the object stays read-only */
+typedef struct {               /* strings inline, not pointers: the object stays read-only, no relocation */
     char generator_version[24]; /* PT3SM_GENERATOR_VERSION */
     char casadi_version[24];    /* PT3SM_CASADI_VERSION */
     char params_digest[24];     /* PT3SM_PARAMS_DIGEST: the parameters of pt3sm_params_default */
@@ -222,6 +225,10 @@ uint32_t pt3sm_set_params(pt3sm_state *state, const pt3sm_params *par);
 /* One control sample: computes out->u [V] and the diagnostics, advances the state
  * by PT3SM_TS (not with PT3SM_STATUS_NONFINITE). Returns the status word (also in out->status). */
 uint32_t pt3sm_step(pt3sm_state *state, const pt3sm_meas *meas, const pt3sm_ref *ref, pt3sm_output *out);
+
+/* The state as the kernels' vector of PT3SM_NX reals (the integer fields widened, exact), in the order of
+ * design.signals.STATE_NAMES: for logs and for comparing runs. NULL: PT3SM_STATUS_NULL_ARG. */
+uint32_t pt3sm_x_reals(const pt3sm_x *x, pt3sm_real xr[PT3SM_NX]);
 
 /* Generator, CasADi version and parameter digest of this code. */
 const pt3sm_identity *pt3sm_identify(void);

@@ -16,6 +16,11 @@ program and on the same table it times:
 - ``P_step`` on a table of faulty samples (the rare path: the full kernel's fallback).
 
 Every figure is the median over ``runs`` repetitions of ns per step; the headroom is against Ts.
+
+Per controller, a short section from ``harness.bench_kernels`` follows: the emitted kernels
+(codegen.emit, what generated/ ships) against CasADi's C of the same Functions, both kernels and
+both wrapped steps in one program, interleaved, medians of its own repetitions (:data:`KERNEL_REPS`
+x :data:`KERNEL_SAMPLES`), and the ratio emitted / CasADi.
 """
 
 from __future__ import annotations
@@ -34,11 +39,13 @@ from codegen.cli import Parser, int_at_least, output_path
 from codegen.generate import TARGETS, render
 from codegen.publish import report_dir, tee_stdout, write_stamped
 from design import control_law, params
-from harness import simulate
+from harness import bench_kernels, simulate
 from harness.sil import CController, SymbolicController
 
 BENCH_DIR = build.BUILD / "bench"
 TABLE_SECONDS = 3.0  # of the recorded loop: the plan (t < t_F = 2 s) and after it
+# harness.bench_kernels' repetitions and samples per controller (most of its ~20 s is compiling both kernels).
+KERNEL_REPS, KERNEL_SAMPLES = 301, 500
 
 # The C benchmark: $P is the prefix. It reads the table (N records of meas[5], ref[4]) from argv[3].
 BENCH_C = r"""
@@ -52,7 +59,7 @@ BENCH_C = r"""
 #include "$P.h"
 #include "minimal_$P.h"
 
-#define NX ((int)(sizeof($P_x) / sizeof(double)))
+#define NX ((int)$PU_NX)
 
 static double now_ns(void)
 {
@@ -94,7 +101,7 @@ int main(int argc, char **argv)
     t1 = now_ns();
     printf("init %.3f\n", (t1 - t0) / 1000.0);
     st0 = st;
-    memcpy(x0, &st0.x, sizeof st0.x);
+    (void)$P_x_reals(&st0.x, x0);
     for (k = 0; k < n; ++k) {
         uint32_t s = $P_step(&st, &m[k], &r[k], &out);
         normal += (s & ($PU_STATUS_FAULT_MASK | $PU_STATUS_FALLBACK | $PU_STATUS_RECOVERY | $PU_STATUS_CONTACT
@@ -269,6 +276,9 @@ def _print_figures(cc: str, which: str, runs: int, c_steps: int, py_steps: int) 
         init = res["_init_c"][0]
         print(f"  {'C init (once, at t = 0)':<34} {init:>11.1f} {init / c_med:>9.1f} {100 * init / Ts_ns:>7.3f}% "
               f"{Ts_ns / init:>9.0f}x")
+        prefix = code.target.prefix
+        kt = bench_kernels.bench(prefix, bench_kernels.BENCH_DIR / prefix, KERNEL_REPS, KERNEL_SAMPLES, cc)
+        print(bench_kernels.section(kt, KERNEL_REPS, KERNEL_SAMPLES))
 
 
 if __name__ == "__main__":

@@ -220,7 +220,7 @@ def test_a_state_init_did_not_accept_gives_0_V(dll: ctypes.CDLL, kind: str) -> N
     for ready in (0, 0x12345678):  # zeroed memory, and a stray word
         st = api.State()
         st.ready = ready
-        st.x.k = 5.0
+        st.x.k = 5
         before = bytes(st)
         out.u = 3.0
         assert api.step(ctypes.byref(st), ctypes.byref(m), ctypes.byref(r), ctypes.byref(out)) == NOT_READY
@@ -288,7 +288,10 @@ def test_identity_names_the_generator_casadi_and_parameters(dll: ctypes.CDLL, ki
     for macro, value in (("GENERATOR_VERSION", ident.generator_version), ("CASADI_VERSION", ident.casadi_version),
                          ("PARAMS_DIGEST", ident.params_digest)):
         assert f'#define {PU}_{macro} "{value.decode()}"' in HEADER[kind]
-    assert ctypes.sizeof(api.X) == 8 * len(cl.STATE_NAMES) <= 256  # the persistent controller state
+    # the persistent state: 13 doubles, then k, N_F and mode as uint32_t, padded to 8 (C99 6.7.2.1)
+    n_int = len(cl.STATE_INTEGERS)
+    assert (len(cl.STATE_NAMES), n_int) == (16, 3)
+    assert ctypes.sizeof(api.X) == 8 * 13 + 4 * 3 + 4 and ctypes.sizeof(api.State) <= 256
 
 
 def test_float_and_double_objects_do_not_link_together(tmp_path: Path) -> None:

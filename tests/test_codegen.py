@@ -167,5 +167,6 @@ def test_cli_writes_the_tree(fresh: Generated, tmp_path: Path, capsys: pytest.Ca
     assert main(["--out", str(tmp_path / "gen")]) == 0
     assert {p.name: p.read_bytes() for p in (tmp_path / "gen").iterdir()} == fresh.files
     text = capsys.readouterr().out
-    for what in ("ops", "normal path", "pt3sm_x 128 B", "controller.k1", "parameters baked in"):
+    # pt3sm_x: 13 doubles, then k, N_F, mode as uint32_t and 4 B of padding to 8
+    for what in ("ops", "normal path", f"pt3sm_x {13 * 8 + 3 * 4 + 4} B", "controller.k1", "parameters baked in"):
         assert what in text

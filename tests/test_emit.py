@@ -5,25 +5,24 @@
   a closed-loop replay) and compares every output byte for byte, the sign of zero included; two NaNs
   count as equal whatever their payload (the compiler's choice, for CasADi's own C too);
 - strict warnings: the emitted kernels with gcc and clang and ``-Wconversion -Wdouble-promotion
-  -Wshadow``; the wrapper with the emitted kernel in place of CasADi's, with the library's flags;
-- MISRA: cppcheck's addon on the wrapper's translation unit, once with each kernel (codegen.misra.run);
-- ops: one statement per instruction, the same floating-point operations as CasADi's text;
-- speed: both kernels and both wrapped steps in one program, interleaved, medians (:func:`bench`).
+  -Wshadow``; the wrapper with the emitted kernel (its own interface, codegen.kernels.bindings), with
+  the library's flags;
+- MISRA: cppcheck's addon on the wrapper's translation unit with a small kernel set that uses every op
+  the emitter writes (seconds; the full kernels: ``make misra``), and with CasADi's C of the same;
+- ops: one statement per instruction, the same floating-point operations as CasADi's text.
 
-CasADi's CodeGenerator output of the same Functions is the cross-check build throughout.
+CasADi's CodeGenerator output of the same Functions is the cross-check build throughout. The speed of
+both is a benchmark, not a test: ``python -m harness.bench_kernels`` (also in ``make bench``), whose
+helpers (the Functions, both kernels' text, the wrapper's sources, the trajectory) these tests share.
 """
 
 from __future__ import annotations
 
 import functools
-import json
 import re
 import shutil
-import struct
 import subprocess
-import sys
 from collections import Counter
-from collections.abc import Iterator
 from pathlib import Path
 from string import Template
 
@@ -32,69 +31,41 @@ import numpy as np
 import pytest
 
 from codegen import build, emit, kernels
-from codegen import generate as gen
-from codegen.layout import Field, layout, per_field
+from codegen.layout import layout
 from codegen.misra.parse import Finding
 from design import control_law as cl
-from design import params, tunable
+from harness.bench_kernels import (
+    CASADI_KERNEL_FLAGS,
+    DBL_MAX,
+    EDGES,
+    KERNELS,
+    KIND,
+    PREFIXES,
+    P,
+    adapter_source,
+    bindings,
+    casadi_kernel,
+    casadi_renamed,
+    emitted,
+    emitted_bound,
+    functions,
+    nnz_in,
+    nnz_out,
+    par_vector,
+    perturbed,
+    sizes,
+    synthetic_trajectory,
+    with_casadi_kernel,
+    with_emitted_kernel,
+    wrapper_sources,
+)
 
-P = params.load()
 CP, DOM = P.controller, P.domain
-PREFIXES = tuple(t.prefix for t in gen.TARGETS)
-KIND = {t.prefix: t.kind for t in gen.TARGETS}
 REALS = ("double", "float")
 EXTRA_WARNINGS = ("-Wconversion", "-Wdouble-promotion", "-Wshadow")
-KERNELS = ("init", "verdict", "plan", "full")
-DBL_MAX = sys.float_info.max
-# Edge values injected into random fields: NaN (with a payload too), infinities, zeros of both signs,
-# the double and float extremes and subnormals, and the integers the counters meet.
-EDGES = (np.nan, struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000123))[0], -np.nan, np.inf, -np.inf, 0.0,
-         -0.0, 1e300, -1e300, DBL_MAX, -DBL_MAX, 5e-324, -1e-310, 3.5e38, -3.5e38, 1e-40, 1e-45, 2.0**63, 8388608.0,
-         0.5, -1.0)
 
 
-# --- the Functions and both kernels' text ------------------------------------------------------------
-
-
-@functools.cache
-def functions(prefix: str) -> dict[str, ca.Function]:
-    """The four per-field kernels of ``prefix``, built as codegen.kernels.generate builds them."""
-    lay = layout(P, KIND[prefix])
-    ctrl = cl.build(P, KIND[prefix])
-    k = f"{prefix}_cs"
-    state_in = [("x", lay.x), ("m", lay.meas), ("r", lay.ref), ("p", lay.par)]
-    step_out = [("u", (Field("u", 1, "V"),)), ("xn", lay.x), ("d", (*lay.out[1:], Field("status", 1, "1")))]
-    return {
-        "init": per_field(ctrl.init_p, f"{k}_init", [("t", (Field("t_F", 1, "s"),)), ("m", lay.meas),
-                                                     ("r", lay.ref), ("p", lay.par)],
-                          [("x", lay.x), ("status", (Field("status", 1, "1"),))]),
-        "verdict": per_field(ctrl.verdict_p, f"{k}_verdict", state_in, [("normal", (Field("normal", 1, "1"),))]),
-        "plan": per_field(ctrl.plan_p, f"{k}_plan", state_in, step_out),
-        "full": per_field(ctrl.step_p, f"{k}_full", state_in, step_out),
-    }
-
-
-@functools.cache
-def casadi_kernel(prefix: str, real: str) -> str:
-    """CasADi's own C of the same Functions: the cross-check build (float: rewritten as codegen.single does).
-
-    CasADi's CodeGenerator with codegen.kernels' options, as the generator used it before its own emitter;
-    called here directly, so the comparison does not depend on what codegen.kernels.generate emits.
-    """
-    from codegen import single  # why here: only the float variant needs it
-
-    gen_ = ca.CodeGenerator(f"{prefix}_kernel.inc",
-                            {**kernels.CASADI_OPTIONS, "casadi_real": real, "prefix": f"{prefix}_cs_"})
-    for f in functions(prefix).values():
-        gen_.add(f)
-    text = gen_.dump()
-    return single.to_float_source(text) if real == "float" else text
-
-
-@functools.cache
-def emitted(prefix: str, real: str, k: str | None = None) -> str:
-    """The emitted kernels, entry points ``<k>_<name>`` (default ``<prefix>_em``)."""
-    return emit.kernel_source(functions(prefix), k or f"{prefix}_em", real)
+# --- both kernels' text ------------------------------------------------------------------------------
 
 
 def kernel_body(text: str, symbol: str) -> str:
@@ -112,12 +83,18 @@ def casadi_body(text: str, symbol: str) -> str:
     return kernel_body(text, m.group(1))
 
 
-def test_functions_are_the_generators() -> None:
-    # the Functions emitted here are the ones codegen.kernels.generate compiles
+def test_generator_emits_these_kernels() -> None:
+    # what codegen.kernels.generate returns is the emitter's text of these Functions with the wrapper's
+    # interface, with their figures; and it is what the rendered tree holds
     for p in PREFIXES:
-        _, infos = kernels.generate(cl.build(P, KIND[p]), layout(P, KIND[p]), f"{p}_kernel.inc", f"{p}_cs", "double")
-        assert {n: (i.name, i.n_instructions, i.n_nodes) for n, i in infos.items()} == {
-            n: (f.name(), f.n_instructions(), f.n_nodes()) for n, f in functions(p).items()}
+        ctrl = cl.build(P, KIND[p])
+        for real in REALS:
+            text, infos = kernels.generate(ctrl, layout(P, KIND[p]), f"{p}_cs", real, p)
+            assert text == emitted_bound(p, real)
+            assert {n: (i.name, i.n_instructions, i.n_nodes) for n, i in infos.items()} == {
+                n: (f.name(), f.n_instructions(), f.n_nodes()) for n, f in functions(p).items()}
+            files = wrapper_sources(p, real)
+            assert with_emitted_kernel(files, p, real) == files
 
 
 # --- the emitter's own contract --------------------------------------------------------------------
@@ -430,36 +407,6 @@ int main(int argc, char **argv)
 """)
 
 
-def _nnz_in(f: ca.Function) -> list[int]:
-    return [f.nnz_in(i) for i in range(f.n_in())]
-
-
-def _nnz_out(f: ca.Function) -> list[int]:
-    return [f.nnz_out(i) for i in range(f.n_out())]
-
-
-@functools.cache
-def sizes(prefix: str) -> dict[str, int]:
-    """The flat sizes the driver uses: state, meas + ref, parameters; and checks the argument orders."""
-    fns, lay = functions(prefix), layout(P, KIND[prefix])
-    n_x, n_m, n_r, n_p = (sum(fl.size for fl in fs) for fs in (lay.x, lay.meas, lay.ref, lay.par))
-    assert n_x == len(cl.STATE_NAMES)
-    init, plan = fns["init"], fns["plan"]
-    assert sum(_nnz_in(init)) == 1 + n_m + n_r + n_p and sum(_nnz_out(init)[:-1]) == n_x
-    for name in ("verdict", "plan", "full"):
-        assert _nnz_in(fns[name]) == _nnz_in(fns["verdict"]) and sum(_nnz_in(fns[name])) == n_x + n_m + n_r + n_p
-    assert _nnz_out(plan) == _nnz_out(fns["full"]) and sum(_nnz_out(plan)[1:1 + len(lay.x)]) == n_x
-    return {"x": n_x, "m": n_m, "r": n_r, "p": n_p}
-
-
-def par_vector(prefix: str) -> np.ndarray:
-    """The default run-time parameters, flat in the kernels' order."""
-    lay, values = layout(P, KIND[prefix]), tunable.values(P, KIND[prefix])
-    parts = [np.atleast_1d(np.asarray(values[fl.name], dtype=float)) for fl in lay.par]
-    assert [len(v) for v in parts] == [fl.size for fl in lay.par]
-    return np.concatenate(parts)
-
-
 def random_meas(rng: np.random.Generator) -> np.ndarray:
     """A point of the operating domain (p_N, p_P, v, y, a); v and a NaN at times (the estimator's bench)."""
     m = np.array([rng.uniform(DOM.p_min, DOM.p_max), rng.uniform(DOM.p_min, DOM.p_max),
@@ -485,36 +432,12 @@ def random_state(rng: np.random.Generator) -> np.ndarray:
     return x
 
 
-def perturbed(rng: np.random.Generator, v: np.ndarray, p_edge: float = 0.5) -> np.ndarray:
-    """``v`` with, at times, 1-4 entries replaced by edge values."""
-    v = v.copy()
-    if rng.random() < p_edge:
-        for i in rng.integers(0, len(v), int(rng.integers(1, 5))):
-            v[i] = EDGES[int(rng.integers(len(EDGES)))]
-    return v
-
-
 def masks(rng: np.random.Generator, n_arg: int, n_res: int) -> tuple[int, int]:
     """NULL masks for the arguments and results: none mostly, a random few in 3 % of the cases."""
     if rng.random() >= 0.03:
         return 0, 0
     return (int(sum(1 << int(i) for i in rng.choice(n_arg, int(rng.integers(1, 4)), replace=False))),
             int(sum(1 << int(i) for i in rng.choice(n_res, int(rng.integers(1, 4)), replace=False))))
-
-
-def synthetic_trajectory(rng: np.random.Generator, n: int) -> Iterator[np.ndarray]:
-    """meas + ref per sample: a chamber swing and a far start (saturation, both signs), with faults at times."""
-    w_p, w_y, amp = rng.uniform(10, 40), rng.uniform(5, 25), rng.uniform(0.01, 0.07)
-    for k in range(n):
-        t = k * CP.Ts
-        y = amp * np.cos(w_y * t)
-        m = np.array([4e5 + 2.5e5 * np.sin(w_p * t), 4e5 - 2.5e5 * np.sin(w_p * t), -amp * w_y * np.sin(w_y * t), y,
-                      -amp * w_y**2 * np.cos(w_y * t)])
-        r = 0.04 * np.array([np.sin(t), np.cos(t), -np.sin(t), -np.cos(t)])
-        if rng.random() < 0.02:  # a fault sample: NaN, Inf, out of range, a reference jump
-            mr = perturbed(rng, np.concatenate([m, r]), 1.0)
-            m, r = mr[:5], mr[5:]
-        yield np.concatenate([m, r])
 
 
 @functools.cache
@@ -566,10 +489,10 @@ def driver_source(prefix: str) -> str:
 
     assert fns["plan"].n_in() <= 64 and fns["init"].n_in() <= 64 and fns["plan"].n_out() <= 64
     return DRIVER.substitute(
-        P=prefix, N_X=n["x"], N_MR=n["m"] + n["r"], N_P=n["p"], N_INIT_IN=sum(_nnz_in(fns["init"])),
-        N_STEP_IN=sum(_nnz_in(fns["plan"])), INIT_ARG=lst(_nnz_in(fns["init"])), INIT_RES=lst(_nnz_out(fns["init"])),
-        STEP_ARG=lst(_nnz_in(fns["plan"])), VERDICT_RES=lst(_nnz_out(fns["verdict"])),
-        PLAN_RES=lst(_nnz_out(fns["plan"])), N_INIT_ARG=fns["init"].n_in(), N_INIT_RES=fns["init"].n_out(),
+        P=prefix, N_X=n["x"], N_MR=n["m"] + n["r"], N_P=n["p"], N_INIT_IN=sum(nnz_in(fns["init"])),
+        N_STEP_IN=sum(nnz_in(fns["plan"])), INIT_ARG=lst(nnz_in(fns["init"])), INIT_RES=lst(nnz_out(fns["init"])),
+        STEP_ARG=lst(nnz_in(fns["plan"])), VERDICT_RES=lst(nnz_out(fns["verdict"])),
+        PLAN_RES=lst(nnz_out(fns["plan"])), N_INIT_ARG=fns["init"].n_in(), N_INIT_RES=fns["init"].n_out(),
         N_STEP_ARG=fns["plan"].n_in(), N_PLAN_RES=fns["plan"].n_out())
 
 
@@ -669,32 +592,6 @@ def test_emitted_source_compiles_with_strict_warnings(cc: str, real: str, tmp_pa
                        "-Wfloat-conversion", f"-I{tmp_path}", "-fsyntax-only", unit])
 
 
-def wrapper_sources(prefix: str, real: str) -> dict[str, str]:
-    """``P.h``, ``P.c`` and ``P_kernel.inc`` as codegen.generate renders them now (float: as codegen.single)."""
-    from codegen import single
-
-    target = next(t for t in gen.TARGETS if t.prefix == prefix)
-    _, files = gen.render_controller(P, target, gen.params_digest(P), gen.source_name(P), real=real)
-    return {n: single.to_float_source(t) for n, t in files.items()} if real == "float" else files
-
-
-def with_kernel(files: dict[str, str], prefix: str, kernel: str) -> dict[str, str]:
-    """The rendered tree with ``kernel`` in ``P_kernel.inc``, after the banner the generator gives it."""
-    old = files[f"{prefix}_kernel.inc"]
-    end = old.find("*/\n", old.find("Included by"))
-    return {**files, f"{prefix}_kernel.inc": (old[:end + 3] if end >= 0 else "") + kernel}
-
-
-def with_emitted_kernel(files: dict[str, str], prefix: str, real: str) -> dict[str, str]:
-    """The rendered tree with the emitted kernel (entry points ``P_cs_*``, as the wrapper calls them)."""
-    return with_kernel(files, prefix, emitted(prefix, real, f"{prefix}_cs"))
-
-
-def with_casadi_kernel(files: dict[str, str], prefix: str, real: str) -> dict[str, str]:
-    """The rendered tree with CasADi's kernel."""
-    return with_kernel(files, prefix, casadi_kernel(prefix, real))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("real", REALS)
 @pytest.mark.parametrize("prefix", PREFIXES)
@@ -711,269 +608,156 @@ def test_wrapper_compiles_with_the_emitted_kernel(prefix: str, real: str, tmp_pa
         assert f"{prefix}_cs_" not in syms  # the kernels stay private to the wrapper
 
 
-# --- MISRA -------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_wrapper_compiles_with_casadis_kernel_behind_the_adapter(tmp_path: Path) -> None:
+    # harness.bench_kernels' other build: CasADi's kernel in the wrapper, behind arg/res adapters. Its
+    # entry points leave iw, w and mem unused, hence CASADI_KERNEL_FLAGS there (and only there).
+    cc = build.default_compiler()
+    for p in PREFIXES:
+        files = with_casadi_kernel(wrapper_sources(p, "double"), p, "double")
+        for name, text in files.items():
+            (tmp_path / name).write_text(text)
+        cmd = [cc, *build.STRICT_FLAGS, f"-I{tmp_path}", "-fsyntax-only", tmp_path / f"{p}.c"]
+        build.run([*cmd[:-1], *CASADI_KERNEL_FLAGS, cmd[-1]])
+        with pytest.raises(RuntimeError, match="unused-parameter"):
+            build.run(cmd)
 
-def misra_kernel_findings(prefix: str, kernel: str) -> list[Finding]:
-    """cppcheck + MISRA addon on the rendered wrapper's unit with ``kernel`` as ``P_kernel.inc``: its findings."""
+
+# --- MISRA -------------------------------------------------------------------------------------------
+# cppcheck's MISRA addon takes 5-13 minutes per translation unit on the full kernels (init has ~6000
+# instructions): too slow for the tests. The full kernels are checked by `make misra` (codegen.misra ->
+# docs/misra_report.md, which tests/test_misra.py reads). Here the check is on a small kernel set whose
+# text has every statement form the emitter writes: one compact Function with every op of
+# emit.supported_ops() in every operand role, dropped into the rendered wrapper's unit in place of the
+# real kernel (seconds).
+
+
+def small_functions(prefix: str) -> dict[str, ca.Function]:
+    """Four small kernels "init", "verdict", "plan", "full" (named ``P_cs_<kernel>``): 4 scalar inputs, 1 output.
+
+    One compact Function of every op codegen.emit writes, with selects on comparison results and on
+    plain reals, logic on both, and comparison results read as reals; the same for "init", "verdict"
+    and "full". "plan" pads it with a chain of multiply-adds up to the select density under which
+    the emitter reads a select's condition from the bool's real copy (emit.SELECTS_ON_REAL_UP_TO), so
+    that both ways of writing a select appear, as in the real kernels.
+    """
+    a, b, c, d = (ca.SX.sym(n) for n in "abcd")
+    s = a + b
+    w = -((s - c) * d / a)
+    tw = 2 * w  # OP_TWICE
+    mx = ca.fmax(ca.fmin(ca.floor(ca.sqrt(ca.fabs(tw * tw - b))), c), d)  # OP_SQ, ...
+    lt, le = a < b, c <= d
+    cond = ca.logic_or(ca.logic_and(le, ca.logic_not(lt)), d)  # logic on bools, and on a real (d)
+    y = (ca.if_else(cond, ca.sign(mx), 0) + ca.if_else(c, mx, 0) + ca.if_else(lt, w, 0)  # selects: bool, real
+         + lt * s + ca.logic_not(c) + ca.logic_and(a, b) + (d > a) + 0.25 * w - 1e-3)
+    pad = y
+    while True:
+        g = ca.Function("pad", [a, b, c, d], [pad])
+        n_sel = sum(g.instruction_id(k) == ca.OP_IF_ELSE_ZERO for k in range(g.n_instructions()))
+        if n_sel <= emit.SELECTS_ON_REAL_UP_TO * g.n_instructions():
+            break
+        pad = pad * c + b
+    return {k: ca.Function(f"{prefix}_cs_{k}", [a, b, c, d], [pad if k == "plan" else y], ["a", "b", "c", "d"],
+                           ["y"]) for k in KERNELS}
+
+
+def small_bindings(prefix: str) -> dict[str, emit.Binding]:
+    """The wrapper's interface (codegen.kernels.bindings) for :func:`small_functions`: each kernel's
+    parameters, its 4 inputs read from fields spread over them (the rest cast to void), its output
+    written to the first of its outputs (``full``: the status, the last)."""
+    out = {}
+    for name, b in bindings(prefix).items():
+        flat = [e for v in b.inputs for e in v]
+        picks = tuple((flat[round(i * (len(flat) - 1) / 3)],) for i in range(4))
+        lvalue = b.outputs[-1][0] if name == "full" else b.outputs[0][0]
+        out[name] = emit.Binding(b.params, b.names, picks, ((lvalue,),))
+    return out
+
+
+def operand_kinds(f: ca.Function) -> set[tuple[str, str]]:
+    """(operand role of emit._OPS, "bool" or "real": what wrote the operand) over ``f``'s algorithm."""
+    bool_made: dict[int, bool] = {}  # slot -> whether a comparison or logic op wrote it last
+    seen = set()
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in emit._OPS:
+            roles = emit._OPS[op][0]
+            seen |= {(r, "bool" if bool_made.get(i) else "real")
+                     for i, r in zip(f.instruction_input(k), roles, strict=False)}
+        if op != ca.OP_OUTPUT:
+            (o,) = f.instruction_output(k)
+            bool_made[o] = op in emit._OPS and emit._OPS[op][1] == "b"
+    return seen
+
+
+def misra_kernel_findings(prefix: str, kernel: str, extra: dict[str, str] | None = None,
+                          counted: str | None = None) -> list[Finding]:
+    """cppcheck + MISRA addon on the rendered wrapper's unit with ``kernel`` as ``P_kernel.inc``: its findings.
+
+    ``extra``: more files beside it (name -> text), which ``kernel`` includes; ``counted``: the file whose
+    findings are returned (default ``P_kernel.inc``).
+    """
     import tempfile
 
     from codegen.misra import run
 
-    files = {**wrapper_sources(prefix, "double"), f"{prefix}_kernel.inc": kernel}
+    files = {**wrapper_sources(prefix, "double"), f"{prefix}_kernel.inc": kernel, **(extra or {})}
     with tempfile.TemporaryDirectory(prefix="misra-emit-") as tmp_s:  # why: the addon writes dumps beside the sources
         tmp = Path(tmp_s)
         for name, text in files.items():
             (tmp / name).write_text(text)
-        found = run.run_cppcheck(tmp / f"{prefix}.c", tmp)
-    return [f for f in found if f.file == f"{prefix}_kernel.inc"]
+        found = run.run_cppcheck(tmp / f"{prefix}.c", tmp, cache=None)
+    return [f for f in found if f.file == (counted or f"{prefix}_kernel.inc")]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("prefix", PREFIXES)
-def test_misra_no_required_findings_in_the_emitted_kernel(prefix: str) -> None:
-    # The same cppcheck run on the same wrapper, once with CasADi's kernel and once with the emitted one
-    # (cached in build/misra/ by the sources' digest: a first run takes minutes per unit, init is large).
+def test_small_kernels_cover_every_op_and_role(tmp_path: Path) -> None:
+    # what the MISRA test below relies on: every op the emitter writes (so an op added to it without
+    # coverage here fails), every operand role on both kinds of operand, both ways of writing a select;
+    # and the text compiles in the wrapper with the library's flags
+    prefix = PREFIXES[0]
+    fns = small_functions(prefix)
+    roles = {(r, kind) for roles_, _, _ in emit._OPS.values() for r in roles_ for kind in ("real", "bool")}
+    for f in fns.values():
+        ops = {f.instruction_id(k) for k in range(f.n_instructions())}
+        assert ops - {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT} == emit.supported_ops()
+        assert operand_kinds(f) == roles
+    text = emit.kernel_source(fns, f"{prefix}_cs", "double", small_bindings(prefix))
+    assert re.search(r"= b\d+ \? a\d+ : 0\.0;", text) and re.search(r"= \(a\d+ != 0\.0\) \? a\d+ : 0\.0;", text)
+    assert re.search(r"^    bool b(\d+) = .*\n    casadi_real a\1 = b\1 \? 1\.0 : 0\.0;", text, flags=re.M)
+    for name, t in {**wrapper_sources(prefix, "double"), f"{prefix}_kernel.inc": text}.items():
+        (tmp_path / name).write_text(t)
+    unit = tmp_path / f"{prefix}.c"
+    build.run([build.default_compiler(), *build.STRICT_FLAGS, f"-I{tmp_path}", "-fsyntax-only", unit])
+
+
+def test_misra_no_required_findings_in_an_emitted_kernel_of_every_op() -> None:
+    # The same cppcheck run on the same wrapper unit, once with the emitted small kernels and once with
+    # CasADi's C of the same Functions (in a file of its own, behind arg/res adapters, which are not counted).
     from codegen import misra
     from codegen.misra.report import RULES
 
     if not misra.available():
         pytest.skip("cppcheck with the MISRA addon not installed (apt-get install cppcheck)")
-    files = wrapper_sources(prefix, "double")
-    cs_kernel = with_casadi_kernel(files, prefix, "double")[f"{prefix}_kernel.inc"]
-    before = Counter(f.rule for f in misra_kernel_findings(prefix, cs_kernel))
-    found = misra_kernel_findings(prefix, with_emitted_kernel(files, prefix, "double")[f"{prefix}_kernel.inc"])
-    after = Counter(f.rule for f in found)
-    lines = [f"{r:>6} {RULES.get(r, ('?', ''))[0]:<9} CasADi {before[r]:>5}  emitted {after[r]:>3}"
+    prefix = PREFIXES[0]
+    fns, binds = small_functions(prefix), small_bindings(prefix)
+    found = misra_kernel_findings(prefix, emit.kernel_source(fns, f"{prefix}_cs", "double", binds))
+    gen_ = ca.CodeGenerator(f"{prefix}_kernel.inc", {**kernels.CASADI_OPTIONS, "prefix": f"{prefix}_cs_"})
+    for f in fns.values():
+        gen_.add(f)
+    cs_found = misra_kernel_findings(prefix, f'#include "{prefix}_casadi.inc"\n' + adapter_source(prefix, binds),
+                                     {f"{prefix}_casadi.inc": casadi_renamed(gen_.dump(), prefix)},
+                                     f"{prefix}_casadi.inc")
+    before, after = Counter(f.rule for f in cs_found), Counter(f.rule for f in found)
+
+    def category(rule: str) -> str:
+        return RULES.get(rule, ("?",))[0]
+
+    lines = [f"{r:>6} {category(r):<9} CasADi {before[r]:>4}  emitted {after[r]:>3}"
              for r in sorted(set(before) | set(after), key=lambda r: [int(x) for x in r.split(".") if x.isdigit()])]
-    print(f"{prefix}: kernel findings by rule\n" + "\n".join(lines))
+    print(f"{prefix}: small kernels' findings by rule\n" + "\n".join(lines))
     for f in found:
         print(f"  {f.file}:{f.line}:{f.column} {f.id}: {f.message}")
-    not_advisory = {r: n for r, n in after.items() if RULES.get(r, ("?",))[0] != "advisory"}
+    not_advisory = {r: n for r, n in after.items() if category(r) != "advisory"}
     assert not not_advisory, f"required, mandatory or unknown findings in the emitted kernel: {not_advisory}"
-    assert sum(before.values()) > 0  # the same check does find CasADi's
-
-
-# --- speed -------------------------------------------------------------------------------------------
-
-BENCH = Template(r"""/* Both kernels (${P}_cs_*: CasADi, ${P}_em_*: emitted) and both wrapped steps, interleaved. */
-#define _POSIX_C_SOURCE 199309L
-#include <stdint.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <time.h>
-#include "${P}.h"
-
-#define CASADI_SYMBOL_EXPORT static inline
-#if defined(__GNUC__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-parameter"
-#endif
-#include "cs_kernel.inc"
-#if defined(__GNUC__)
-#pragma GCC diagnostic pop
-#endif
-#include "em_kernel.inc"
-
-extern const ${P}_params cs_${P}_params_default, em_${P}_params_default;
-uint32_t cs_${P}_init(${P}_state *state, const ${P}_params *par, ${P}_real t_F, const ${P}_meas *meas,
-                      const ${P}_ref *ref);
-uint32_t em_${P}_init(${P}_state *state, const ${P}_params *par, ${P}_real t_F, const ${P}_meas *meas,
-                      const ${P}_ref *ref);
-uint32_t cs_${P}_step(${P}_state *state, const ${P}_meas *meas, const ${P}_ref *ref, ${P}_output *out);
-uint32_t em_${P}_step(${P}_state *state, const ${P}_meas *meas, const ${P}_ref *ref, ${P}_output *out);
-
-#define N_STEP_IN $N_STEP_IN
-#define N_ARG $N_STEP_ARG
-#define N_RES $N_PLAN_RES
-#define N_OUT $N_OUT
-#define N_S $N_SAMPLES
-#define REPS $REPS
-static const int step_arg[] = {$STEP_ARG};
-static const int plan_res[] = {$PLAN_RES};
-static casadi_real in[N_S][N_STEP_IN];
-static ${P}_meas meas[N_S];
-static ${P}_ref ref[N_S];
-volatile casadi_real sink;
-
-static double now(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec * 1e9 + (double)t.tv_nsec;
-}
-
-static int cmp(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-/* ns per sample of: 0 CasADi verdict+plan, 1 emitted verdict+plan, 2 CasADi verdict+full, 3 emitted, over N_S. */
-static double kernels(int which)
-{
-    const casadi_real *arg[N_ARG];
-    casadi_real *res[N_RES], out[N_OUT], normal = 0.0, acc = 0.0;
-    double t0;
-    int s, i, off;
-    for (i = 0, off = 0; i < N_RES; i++) {
-        res[i] = out + off;
-        off += plan_res[i];
-    }
-    t0 = now();
-    for (s = 0; s < N_S; s++) {
-        casadi_real *rv[1];
-        for (i = 0, off = 0; i < N_ARG; i++) {
-            arg[i] = in[s] + off;
-            off += step_arg[i];
-        }
-        rv[0] = &normal;
-        switch (which) {
-        case 0: (void)${P}_cs_verdict(arg, rv, 0, 0, 0); (void)${P}_cs_plan(arg, res, 0, 0, 0); break;
-        case 1: (void)${P}_em_verdict(arg, rv, 0, 0, 0); (void)${P}_em_plan(arg, res, 0, 0, 0); break;
-        case 2: (void)${P}_cs_verdict(arg, rv, 0, 0, 0); (void)${P}_cs_full(arg, res, 0, 0, 0); break;
-        default: (void)${P}_em_verdict(arg, rv, 0, 0, 0); (void)${P}_em_full(arg, res, 0, 0, 0); break;
-        }
-        acc += out[0] + normal;
-    }
-    sink = acc;
-    return (now() - t0) / N_S;
-}
-
-/* ns per sample of the wrapped step (verdict, then plan or full), 4 CasADi's kernel, 5 the emitted one. */
-static double steps(int which)
-{
-    ${P}_state st;
-    ${P}_output out;
-    double t0, acc = 0.0;
-    int s;
-    const ${P}_params *par = (which == 4) ? &cs_${P}_params_default : &em_${P}_params_default;
-    (void)((which == 4) ? cs_${P}_init(&st, par, $T_F, &meas[0], &ref[0])
-                        : em_${P}_init(&st, par, $T_F, &meas[0], &ref[0]));
-    t0 = now();
-    for (s = 0; s < N_S; s++) {
-        acc += (double)((which == 4) ? cs_${P}_step(&st, &meas[s], &ref[s], &out)
-                                     : em_${P}_step(&st, &meas[s], &ref[s], &out));
-        acc += out.u;
-    }
-    sink = (casadi_real)acc;
-    return (now() - t0) / N_S;
-}
-
-int main(int argc, char **argv)
-{
-    static double t[6][REPS];
-    double buf[N_STEP_IN + 9];
-    int s, i, r;
-    FILE *f;
-    if (argc != 2 || (f = fopen(argv[1], "rb")) == NULL) {
-        return 2;
-    }
-    for (s = 0; s < N_S; s++) {
-        if (fread(buf, sizeof(double), N_STEP_IN + 9, f) != N_STEP_IN + 9) {
-            return 2;
-        }
-        for (i = 0; i < N_STEP_IN; i++) {
-            in[s][i] = (casadi_real)buf[i];
-        }
-        memcpy(&meas[s], buf + N_STEP_IN, sizeof(double) * 5); /* double build: the structs are 5 and 4 reals */
-        memcpy(&ref[s], buf + N_STEP_IN + 5, sizeof(double) * 4);
-    }
-    fclose(f);
-    for (r = 0; r < REPS; r++) { /* interleaved, the order rotating, so drift and noise hit both alike */
-        for (i = 0; i < 6; i++) {
-            int w = (i + r) % 6;
-            t[w][r] = (w < 4) ? kernels(w) : steps(w);
-        }
-    }
-    for (i = 0; i < 6; i++) {
-        qsort(t[i], REPS, sizeof(double), cmp);
-    }
-    printf("{\"casadi_normal\": %.2f, \"emitted_normal\": %.2f, \"casadi_full\": %.2f, \"emitted_full\": %.2f, "
-           "\"casadi_step\": %.2f, \"emitted_step\": %.2f}\n",
-           t[0][REPS / 2], t[1][REPS / 2], t[2][REPS / 2], t[3][REPS / 2], t[4][REPS / 2], t[5][REPS / 2]);
-    return 0;
-}
-""")
-
-
-def bench(prefix: str, d: Path, reps: int = 301, n_samples: int = 500, cc: str | None = None) -> dict[str, float]:
-    """Median ns per sample, same program and run: CasADi's and the emitted kernels (verdict + plan, verdict +
-    full) on states of a trajectory, and the wrapped step (codegen.generate's ``P.c``) with either kernel.
-
-    Parameters
-    ----------
-    prefix : str
-        The controller's C prefix.
-    d : Path
-        A scratch directory.
-    reps, n_samples : int
-        Repetitions (the median is over them) and samples per repetition.
-    cc : str, optional
-        Compiler (default: codegen.build's first).
-
-    Returns
-    -------
-    dict of str to float
-        ``casadi_normal``, ``emitted_normal``, ``casadi_full``, ``emitted_full``, ``casadi_step``,
-        ``emitted_step``: median ns per sample.
-    """
-    cc = cc or build.default_compiler()
-    fns, n = functions(prefix), sizes(prefix)
-    rng = np.random.default_rng(3)
-    # States along a trajectory: init, then plan or full as the verdict says (CasADi's VM, in Python).
-    mr = np.array(list(synthetic_trajectory(rng, n_samples)))
-    mr[:, :5] = np.where(np.isfinite(mr[:, :5]), mr[:, :5], 0.0)
-    par = par_vector(prefix)
-    ev = {k: fns[k] for k in ("init", "verdict", "plan", "full")}
-
-    def flat(res: list) -> np.ndarray:
-        return np.concatenate([np.asarray(v.full(), dtype=float).ravel(order="F") for v in res])
-
-    def split(v: np.ndarray, f: ca.Function) -> list[np.ndarray]:
-        return np.split(v, np.cumsum(_nnz_in(f))[:-1])
-
-    x = flat(ev["init"].call(split(np.concatenate([[CP.t_F], mr[0], par]), ev["init"])))[:n["x"]]
-    rows = []
-    for s in range(n_samples):
-        v = np.concatenate([x, mr[s], par])
-        rows.append(np.concatenate([v, mr[s]]))
-        args = split(v, ev["plan"])
-        normal = float(flat(ev["verdict"].call(args))[0]) != 0.0
-        x = flat(ev["plan" if normal else "full"].call(args))[1:1 + n["x"]]
-    # Two wrappers, their API renamed apart, each with its kernel.
-    files = wrapper_sources(prefix, "double")
-    objs = []
-    d.mkdir(parents=True, exist_ok=True)
-    trees = {"cs": with_casadi_kernel(files, prefix, "double"), "em": with_emitted_kernel(files, prefix, "double")}
-    for tag, tree in trees.items():
-        sub = d / tag
-        sub.mkdir(exist_ok=True)
-        for name, text in tree.items():
-            (sub / name).write_text(text)
-        renames = [f"-D{prefix}_{a}={tag}_{prefix}_{a}" for a in gen.API_NAMES]
-        obj = d / f"{tag}.o"
-        build.run([cc, *build.STRICT_FLAGS, *renames, f"-I{sub}", "-c", sub / f"{prefix}.c", "-o", obj])
-        objs.append(obj)
-    (d / "cs_kernel.inc").write_text(casadi_kernel(prefix, "double"))
-    (d / "em_kernel.inc").write_text(emitted(prefix, "double"))
-    src = BENCH.substitute(P=prefix, N_STEP_IN=sum(_nnz_in(fns["plan"])), N_STEP_ARG=fns["plan"].n_in(),
-                           N_PLAN_RES=fns["plan"].n_out(), N_OUT=sum(_nnz_out(fns["plan"])), N_SAMPLES=n_samples,
-                           REPS=reps, STEP_ARG=", ".join(map(str, _nnz_in(fns["plan"]))),
-                           PLAN_RES=", ".join(map(str, _nnz_out(fns["plan"]))), T_F=repr(CP.t_F))
-    (d / "bench.c").write_text(src)
-    exe = d / "bench"
-    build.run([cc, *build.STRICT_FLAGS, f"-I{d}", f"-I{d / 'cs'}", d / "bench.c", *objs, "-o", exe, *build.LIBS])
-    (d / "in.bin").write_bytes(np.array(rows, dtype="<f8").tobytes())
-    out = subprocess.run([str(exe), str(d / "in.bin")], check=True, capture_output=True, text=True).stdout
-    return json.loads(out)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("prefix", PREFIXES)
-def test_emitted_step_is_no_slower(prefix: str, tmp_path: Path) -> None:
-    t = bench(prefix, tmp_path)
-    print(f"{prefix}: median ns per sample: {t}")
-    # why a margin: two shared cores; the medians of interleaved repetitions still wobble by a few percent
-    for what in ("normal", "full", "step"):
-        assert t[f"emitted_{what}"] <= 1.10 * t[f"casadi_{what}"], (what, t)
+    # the check can fail: on CasADi's C of the same Functions it finds required ones
+    assert sum(n for r, n in before.items() if category(r) in ("required", "mandatory")) > 0, before

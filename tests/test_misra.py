@@ -69,7 +69,7 @@ def test_kernel_stub_keeps_the_prototypes() -> None:
     kernel = (GENERATED / "pt3sm_kernel.inc").read_text()
     stub = misra.kernel_stub(kernel, "pt3sm_cs")
     called = set(re.findall(r"\b(pt3sm_cs_\w+)\(", (GENERATED / "pt3sm.c").read_text()))
-    declared = set(re.findall(r"^CASADI_SYMBOL_EXPORT int (pt3sm_cs_\w+)\(", stub, flags=re.M))
+    declared = set(re.findall(r"^CASADI_SYMBOL_EXPORT void (pt3sm_cs_\w+)\(", stub, flags=re.M))
     assert called and called <= declared and "{" not in stub  # every kernel the wrapper calls, bodies left out
     assert not any(name.endswith(("_work", "_name_in", "_checkout")) for name in declared)  # no metadata queries
 
@@ -100,9 +100,9 @@ def test_real_run_is_parsed_from_xml(tmp_path: Path) -> None:
 
 @needs_cppcheck
 def test_wrapper_has_only_the_justified_deviations() -> None:
-    # The template is written to the rules; what remains is two advisory deviations and one false positive.
+    # The template is written to the rules; what remains is two advisory deviations.
     for t in TARGETS:
-        assert set(misra.counts(misra.check_wrapper(t.prefix))) <= {"2.5", "9.2", "15.5"}, t.prefix
+        assert set(misra.counts(misra.check_wrapper(t.prefix))) <= {"2.5", "15.5"}, t.prefix
 
 
 def test_committed_report_parses() -> None:
@@ -112,4 +112,7 @@ def test_committed_report_parses() -> None:
     parsed = misra.parse_report(report.read_text())
     for t in TARGETS:
         assert ("wrapper", t.prefix) in parsed
-        assert ("generated", t.prefix) in parsed and sum(parsed[("generated", t.prefix)].values()) > 0
+        assert ("generated", t.prefix) in parsed
+        # the emitted kernel: no finding of a required or mandatory rule; any advisory one is justified
+        for rule in parsed[("generated", t.prefix)]:
+            assert misra.RULES.get(rule, ("?",))[0] == "advisory" and rule in misra.GENERATED_NOTES, (t.prefix, rule)

@@ -74,10 +74,17 @@ def test_float_library_is_single_precision(fb: single.FloatBuild) -> None:
         assert {f"{t.prefix}_f32_{n}" for n in API_NAMES} <= syms  # linkable only as the float build
         assert not {f"{t.prefix}_{n}" for n in API_NAMES} & syms
     f, d = single.controller(fb=fb), sil.CController("proposed")
-    # sizeof(P_state) as compiled into P_identify: the state vector's reals are 4 bytes, not 8 (IEEE 754
-    # binary32 / binary64); the pointer and ready word are the same in both builds.
-    n_x = len(cl.STATE_NAMES)
-    assert d.api.identify().contents.state_bytes - f.api.identify().contents.state_bytes == n_x * (8 - 4)
+    # sizeof(P_state) as compiled into P_identify: the state's reals are 4 bytes, not 8 (IEEE 754 binary32 /
+    # binary64), its integers 4 in both; then a pointer (8 B here) and the ready word, padded to 8 (C99 6.7.2.1).
+    n_int = len(cl.STATE_INTEGERS)
+    n_real = len(cl.STATE_NAMES) - n_int
+
+    def state_bytes(real_bytes: int) -> int:
+        x = -(-(real_bytes * n_real + 4 * n_int) // 8) * 8
+        return x + 8 + 8
+
+    assert d.api.identify().contents.state_bytes == state_bytes(8) == 136
+    assert f.api.identify().contents.state_bytes == state_bytes(4) == 80
     assert f.api.identify().contents.real_bits == 32
     m0, ref = np.array([5.3e5, 5.3e5, 0.0, 0.0, 0.0]), np.array([0.0, 0.04, 0.0, -0.04])
     assert f.init(2.0, m0, ref) == 0 and d.init(2.0, m0, ref) == 0

@@ -71,13 +71,14 @@ def test_cross_compile_double_and_float(tmp_path: Path) -> None:
             assert sum(b for _, b in st.chain) == st.total
             # The entry's own code is in the object, and no larger than the object's text.
             assert name in st.own_functions and 1000 < st.code <= r.size.text
-        # The init's CasADi kernel is a separate static function: its frame counts in the init's worst case.
+        # The init kernel is a separate static function: its frame counts in the init's worst case.
         assert r.stacks["init"].total > r.stacks["init"].own
-    # The state is the controller's 16 reals, a parameter pointer (4 B on ARM) and the ready word:
-    # no CasADi work area (<= 256 B).
-    nx = len(control_law.STATE_NAMES)
-    assert results[("pt3sm", "double")].state_bytes == nx * 8 + 4 + 4
-    assert results[("pt3sm", "float")].state_bytes == nx * 4 + 4 + 4
+    # The state is the controller's 13 reals and 3 uint32_t (k, N_F, mode; AAPCS: a double struct is
+    # padded to 8), a parameter pointer (4 B on ARM) and the ready word: no work area (<= 256 B).
+    n_int = len(control_law.STATE_INTEGERS)
+    n_real = len(control_law.STATE_NAMES) - n_int
+    assert results[("pt3sm", "double")].state_bytes == -(-(n_real * 8 + n_int * 4) // 8) * 8 + 4 + 4 == 128
+    assert results[("pt3sm", "float")].state_bytes == n_real * 4 + n_int * 4 + 4 + 4 == 72
     assert all(r.state_bytes <= 256 for r in results.values())
     # The M4F FPU is single precision: double runs in libgcc soft-float, float in FPU instructions.
     pd, pf = results[("pt3sm", "double")], results[("pt3sm", "float")]

@@ -26,6 +26,7 @@ RULES: dict[str, tuple[str, str]] = {
     "8.7": ("advisory", "external linkage for a symbol used in one translation unit only"),
     "8.9": ("advisory", "object used in one function only should be at block scope"),
     "8.13": ("advisory", "pointer should point to a const-qualified type when possible"),
+    "9.2": ("required", "initializer of an aggregate shall be enclosed in braces"),
     "10.1": ("required", "operand of inappropriate essential type"),
     "10.3": ("required", "assignment to a narrower or different essential type category"),
     "10.4": ("required", "operands of different essential type categories"),
@@ -60,36 +61,16 @@ WRAPPER_NOTES: dict[str, str] = {
     "2.5": "Deviation (advisory rule), no fix proposed: the macros are the public API of `P.h` (status bits, "
            "constants, state indices) and are used by the caller (e.g. examples/loop_1ms.c), not by the "
            "translation unit that is checked here. A project-wide run with the application shows them used.",
-    "9.2": "False positive: the identity's initialiser is braced; the addon reports the string literals that "
-           "initialise its `char` array members (`P_identify`), which C99 6.7.8p14 allows without braces "
-           "(tried with braces too: the addon still reports it).",
     "15.5": "Deviation (advisory rule): the argument checks return early (NULL pointers, a state init has not "
             "accepted, rejected parameters), each next to its check, so no path reaches the kernels with a bad "
             "argument; one exit would nest the whole step inside them.",
 }
 
 
-GENERATED_NOTES: dict[str, str] = {
-    "2.2": "Dead code: `*sz_iw = 0*sizeof(casadi_int)` in the `_work` query (a zero-sized integer work area).",
-    "2.5": "`CASADI_NAMESPACE_CONCAT`, used only when `CASADI_CODEGEN_PREFIX` is defined.",
-    "2.7": "CasADi's fixed kernel signature: `iw` and `mem` are unused by an SX kernel; `mem` of `_release`.",
-    "8.9": "A file-scope sparsity array (`casadi_s4`) used by one sparsity query function.",
-    "10.4": "`3*sizeof(const casadi_real*)` in the `_work` query (signed constant times size_t); in ism3 also "
-            "`casadi_sign`: `x<0 ? -1 : x>0 ? 1 : x` mixes int constants with a real.",
-    "10.3": "A comparison or logical result (essentially Boolean) stored in a `casadi_real` local and used "
-            "later as a condition or a 0/1 factor: `a004=(a004<=a005);`, `a007=(a004?a007:0);`. The kernels keep "
-            "their intermediates in locals, where the addon sees them. The values are exactly 0 or 1 "
-            "(tests/test_capi.py: the C equals the CasADi VM to the last bit).",
-    "11.9": "`0` as the null pointer constant where the kernel tests its argument/result pointers: "
-            "`w[0]=arg[1]? arg[1][0] : 0;`, `if (res[0]!=0) res[0][0]=w[1];` (CasADi allows NULL to skip an "
-            "input or output; the wrapper always passes all of them).",
-    "12.3": "CasADi declares the kernels' locals in one declaration (`casadi_real a000, a001, ...;`), which the "
-            "addon reports as the comma operator.",
-    "14.4": "Pointers as conditions in the `_work` query: `if (sz_arg) *sz_arg = ...`.",
-    "15.5": "`return` inside the `switch` cases of the name/sparsity/default query functions.",
-    "16.6": "`switch (i) { default: return 0; }` in the `_default_in` queries (fewer than two clauses).",
-    "20.10": "`##` in the `CASADI_PREFIX` symbol-prefix macro.",
-}
+# Why a finding remains in the emitted kernel (codegen/emit.py), by rule. None does: the emitter writes to the
+# rules (tests/test_emit.py checks a kernel of every op), and tests/test_misra.py fails on a required or
+# mandatory finding in the published report of the full kernels.
+GENERATED_NOTES: dict[str, str] = {}
 
 
 def _rule_key(rule: str) -> tuple[int, ...]:
@@ -206,28 +187,22 @@ def report(wrapper: dict[str, list[Finding]], generated: dict[str, list[Finding]
         for f in sorted(found, key=lambda f: (f.file, f.line, f.column)):
             lines.append(f"- `{f.file}:{f.line}:{f.column}` {f.id} ({f.severity}): `{_source_line(f, src)}`")
         lines.append("")
-    lines += ["## Generated kernel (`P_kernel.inc`, CasADi CodeGenerator)", ""]
+    lines += ["## Generated kernel (`P_kernel.inc`, codegen/emit.py)", ""]
     if generated is None:
         lines += ["Not run (`--wrapper-only`).", ""]
     else:
-        lines += ["Findings located in the kernel when the real translation unit is checked. The kernel is "
-                  "CasADi's output and is not edited by hand; what remains is CasADi's style, listed with the "
-                  "reason. None of it is undefined behaviour: the kernel is straight-line arithmetic on "
-                  "locals and the caller's structs, no dynamic memory, no recursion, no library calls beyond "
-                  "<math.h>.", ""]
+        lines += ["Findings located in the kernel when the real translation unit is checked. The kernel is the "
+                  "project's own C, written by codegen/emit.py from the SX algorithm of each CasADi Function (one "
+                  "statement per instruction): comparisons and logic in `bool` locals, reals tested with `!= 0.0`, "
+                  "pointers against `NULL`, braces on every `if`, one declaration per local, one exit. CasADi's "
+                  "CodeGenerator output of the same Functions is the tests' cross-check build (tests/test_emit.py: "
+                  "the same results to the last bit).", ""]
         for prefix, found in generated.items():
             where: dict[str, set[str]] = {}
             for f in found:
                 where.setdefault(f.rule, set()).add(enclosing(f, src))
-            k = f"{prefix}_cs_"
-            kernels = ("casadi_f0", "casadi_f1", "casadi_f2", "casadi_f3")
-            in_law = [f for f in found if enclosing(f, src) in kernels]
-            lines += [f"### {prefix}", "",
-                      f"{len(found)} findings; {len(in_law)} of them in the arithmetic of the control law "
-                      "(`casadi_f0` = init, `casadi_f1` = verdict, `casadi_f2` = the normal path's step, `casadi_f3` "
-                      "= the full step), the rest in helpers, the prefix macros and the "
-                      f"metadata queries (`{k}*_name_in`, `{k}*_work`, `{k}*_sparsity_*`, ...) that the wrapper "
-                      "never calls.", "",
+            lines += [f"### {prefix}", "", f"{len(found)} findings in the kernels `{prefix}_cs_init`, `_verdict`, "
+                      "`_plan` (the normal path's step) and `_full` (every path).", "",
                       f"<!-- counts generated {prefix} -->", *_count_table(counts(found), GENERATED_NOTES, where), ""]
     return "\n".join(lines)
 

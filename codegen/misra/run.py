@@ -99,7 +99,7 @@ def run_cppcheck(unit: Path, include: Path, cache: Path | None = CACHE) -> list[
 
 
 def kernel_stub(kernel: str, k: str) -> str:
-    """The prototypes of a CasADi kernel's entry points (and the type macros), without the bodies.
+    """The prototypes of the kernel's entry points (and the type macros), without the bodies.
 
     Parameters
     ----------
@@ -111,19 +111,18 @@ def kernel_stub(kernel: str, k: str) -> str:
     Returns
     -------
     str
-        C text declaring every ``k_<name>`` with CasADi's evaluation signature ``(const casadi_real** arg,
-        casadi_real** res, casadi_int* iw, casadi_real* w, int mem)``: the functions the wrapper calls (the
-        metadata queries are left out).
+        C text declaring every ``k_<name>`` the kernel defines (codegen.emit with codegen.kernels.bindings:
+        ``void k_<name>(<struct pointers>)``), the functions the wrapper calls.
 
     Raises
     ------
     RuntimeError
-        When the kernel has no such entry point (the CasADi output changed).
+        When the kernel has no such entry point (the emitter's output changed).
     """
     # why by signature, not by name: the wrapper calls whichever kernels codegen.generate emits
-    protos = re.findall(rf"^CASADI_SYMBOL_EXPORT int {k}_\w+\(const casadi_real\*\* arg,[^)]*\)", kernel, flags=re.M)
+    protos = re.findall(rf"^CASADI_SYMBOL_EXPORT void {k}_\w+\([^)]*\)", kernel, flags=re.M)
     if not protos:
-        raise RuntimeError(f"{k}: kernel entry points not found; has the CasADi output changed?")
+        raise RuntimeError(f"{k}: kernel entry points not found; has codegen.emit's output changed?")
     real = re.search(r"#define casadi_real (\w+)", kernel)
     integer = re.search(r"#define casadi_int ([\w ]+)", kernel)
     return ("/* Stub of the CasADi kernel for the wrapper-only MISRA check (codegen/misra/). */\n"

@@ -4,9 +4,9 @@
  * sides feed the shipped <prefix>_init / <prefix>_step exactly the same bits.
  *
  * Compile with
- *   -DPIL_PREFIX=pt3sm -DPIL_HEADER='"pt3sm.h"' -DPIL_REAL=double -DPIL_NX=16
+ *   -DPIL_PREFIX=pt3sm -DPIL_HEADER='"pt3sm.h"' -DPIL_REAL=double -DPIL_NX=16 -DPIL_HEADER_NX=PT3SM_NX
  * (or ism3 / float; PIL_NX = len(design.control_law.STATE_NAMES), checked against the
- * header's <prefix>_x), together with the controller's translation unit. The float
+ * header's <PREFIX>_NX), together with the controller's translation unit. The float
  * header maps pt3sm_init, ... onto the exported pt3sm_f32_init, ... by macros, so
  * this source is the same for both precisions. Init uses the library's default
  * parameters, <prefix>_params_default.
@@ -20,7 +20,7 @@
  * printf's %a would not keep (and newlib's printf has no %a).
  *
  *   input  "<T> <n:8 hex> <v0> ... <v9>\n"   (fixed length, 10 reals)
- *     T = I: v = t_F, meas[5], ref[4]          -> "I <ticks> <status> <x[NX]>" (x: the reals of <prefix>_x)
+ *     T = I: v = t_F, meas[5], ref[4]          -> "I <ticks> <status> <x[NX]>" (x: <prefix>_x_reals of the state)
  *     T = S: v = meas[5], ref[4], (unused); n = repetitions
  *                                              -> "S <ticks> <base> <status> <u> <diag[11]> <x[NX]>"
  *     T = C: n = loop count (calibration)      -> "C <ticks>"
@@ -57,9 +57,9 @@ typedef P(_output) pil_output;
 /* PIL_REAL must be the header's real type (C99 has no _Static_assert: a negative array size fails). */
 typedef char pil_real_matches_header[(sizeof(real) == sizeof(P(_real))) ? 1 : -1];
 
-/* The state's reals: named fields, contiguous, in design.control_law.STATE_NAMES order. */
-#define NX ((int)(sizeof(pil_x) / sizeof(real)))
-typedef char pil_x_is_reals[(sizeof(pil_x) == PIL_NX * sizeof(real)) ? 1 : -1]; /* PIL_NX: the host's count */
+/* The state as P(_x_reals) gives it: NX reals in design.control_law.STATE_NAMES order. */
+#define NX PIL_NX
+typedef char pil_nx_matches_header[(PIL_HEADER_NX == (unsigned)PIL_NX) ? 1 : -1]; /* PIL_NX: the host's count */
 #define NDIAG 11
 #define NIN 10
 #define W ((int)(2 * sizeof(real)))               /* hex digits per real */
@@ -193,9 +193,9 @@ static char *put_real(char *p, real x)
 
 static char *put_state(char *p)
 {
-    real x[sizeof(pil_x) / sizeof(real)];
+    real x[NX];
     int i;
-    memcpy(x, &state.x, sizeof x); /* the struct's reals in order, without pointer games */
+    (void)P(_x_reals)(&state.x, x);
     for (i = 0; i < NX; ++i) {
         p = put_real(p, x[i]);
     }

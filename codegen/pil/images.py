@@ -119,7 +119,7 @@ def build_image(prefix: str, precision: str, side: str, contract: str = "off", o
     cc = target.ARM_CC if side == "target" else HOST_CC
     cflags = _controller_flags(side, precision, contract)
     defines = (f"-DPIL_PREFIX={prefix}", f'-DPIL_HEADER="{prefix}.h"', f"-DPIL_REAL={precision}",
-               f"-DPIL_NX={NX}")
+               f"-DPIL_NX={NX}", f"-DPIL_HEADER_NX={prefix.upper()}_NX")
     if side == "target":
         dflags = (*target.CPU_FLAGS, "-O2", "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror")
         lflags = (*target.CPU_FLAGS, "--specs=rdimon.specs", "-nostartfiles", f"-T{PIL_SRC / 'link.ld'}",

@@ -6,7 +6,7 @@ typedef char C(fuzz_params_are_doubles)[((sizeof(C(params)) % sizeof(double)) ==
                                         && (sizeof(C(real)) == sizeof(double)) ? 1 : -1];
 
 #define C_NPAR (sizeof(C(params)) / sizeof(double))
-#define C_NX (sizeof(C(x)) / sizeof(double))
+#define C_NX ((size_t)K(NX))
 #define C_WRAPPER_FAULT (K(STATUS_FAULT_MASK) & ~K(STATUS_KERNEL_MASK)) /* NULL_ARG, PARAM_INVALID, NOT_READY */
 
 typedef struct {
@@ -59,7 +59,7 @@ static void C(check_state_finite)(const C(prog) *g, uint32_t st, const char *cal
     if ((st & K(STATUS_FAULT_MASK)) != 0u) {
         return;
     }
-    memcpy(x, &g->st.x, sizeof x);
+    (void)C(x_reals)(&g->st.x, x);
     for (i = 0u; i < C_NX; ++i) {
         if (!isfinite(x[i])) {
             violation(CTL, "state-finite", "%s set no FAULT bit (status 0x%05lx) but state field %u is %g",

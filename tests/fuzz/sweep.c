@@ -69,10 +69,12 @@ typedef struct {
             P##_ref r;                                                                                  \
             P##_output out;                                                                             \
             uint32_t s;                                                                                 \
+            double xr[PU##_NX];                                                                         \
             P##_fill(k, &m, &r);                                                                        \
             s = P##_step(st, &m, &r, &out);                                                             \
             c->steps++;                                                                                 \
-            if (!all_finite((const double *)&st->x, sizeof st->x / sizeof(double))) {                   \
+            (void)P##_x_reals(&st->x, xr);                                                              \
+            if (!all_finite(xr, PU##_NX)) {                                                             \
                 if ((s & PU##_STATUS_FAULT_MASK) == 0u) {                                               \
                     c->unflagged++;                                                                     \
                 }                                                                                       \
