@@ -18,10 +18,12 @@ around them:
 - no metadata queries (``_work``, ``_name_in``, ``_sparsity_*``, ...): the wrapper calls the four
   kernels only.
 
-The C operations, op by op, are those of CasADi's generated text: ``casadi_fabs``, ``casadi_fmin``
-and ``casadi_fmax`` call ``fabs``, ``fmin`` and ``fmax``; ``casadi_sq(x)`` is ``x*x``; ``(2.*x)``
-is twice; ``casadi_sign`` is ``x<0 ? -1 : x>0 ? 1 : x``; ``floor`` and ``sqrt`` are libm's; the
-float build's are the ``f`` twins, as codegen.single rewrites CasADi's.
+The C operations, op by op, are those of CasADi's generated text: ``casadi_fabs`` calls ``fabs``;
+``casadi_fmin`` and ``casadi_fmax`` call ``fmin`` and ``fmax``, here written inline with the same result
+(a NaN operand ignored, equal operands giving the second, as glibc's x86-64 ``minsd``/``maxsd``);
+``casadi_sq(x)`` is ``x*x``; ``(2.*x)`` is twice; ``casadi_sign`` is ``x<0 ? -1 : x>0 ? 1 : x``;
+``floor`` and ``sqrt`` are libm's; the float build's are the ``f`` twins, as codegen.single rewrites
+CasADi's.
 """
 
 from __future__ import annotations
@@ -89,8 +91,11 @@ _OPS: dict[int, tuple[tuple[str, ...], str, str]] = {
     ca.OP_FABS: (("r",), "a", "{fabs}({0})"),  # CasADi: casadi_fabs -> fabs
     ca.OP_SQRT: (("r",), "a", "{sqrt}({0})"),
     ca.OP_FLOOR: (("r",), "a", "{floor}({0})"),
-    ca.OP_FMIN: (("r", "r"), "a", "{fmin}({0}, {1})"),  # CasADi: casadi_fmin -> fmin (C99: NaN-ignoring)
-    ca.OP_FMAX: (("r", "r"), "a", "{fmax}({0}, {1})"),
+    # CasADi: casadi_fmin -> fmin. Written inline with glibc's x86-64 result (C99 7.12.12: a NaN operand is
+    # ignored; minsd/maxsd: the second operand when equal, so fmin(-0, +0) = +0): a libm call spills every
+    # live register, 13 times in a normal-path step.
+    ca.OP_FMIN: (("r", "r"), "a", "(isnan({1}) != 0) ? {0} : (({0} < {1}) ? {0} : {1})"),
+    ca.OP_FMAX: (("r", "r"), "a", "(isnan({1}) != 0) ? {0} : (({0} > {1}) ? {0} : {1})"),
     # CasADi: casadi_sign(x) { return x<0 ? -1 : x>0 ? 1 : x; } (keeps 0, -0 and NaN)
     ca.OP_SIGN: (("r",), "a", "({0} < {z}) ? -{o} : (({0} > {z}) ? {o} : {0})"),
     # CasADi: (c?x:0); its condition has the role "s": see SELECTS_ON_REAL_UP_TO.
@@ -107,7 +112,7 @@ _OPS: dict[int, tuple[tuple[str, ...], str, str]] = {
 # with many (init, the full step: the guard and mode cascade, the same on most samples) the predicted
 # branches are faster. Measured in the wrapper's step, gcc and clang (harness.bench_kernels).
 SELECTS_ON_REAL_UP_TO = 0.05  # selects per instruction
-_MATH = ("fabs", "sqrt", "floor", "fmin", "fmax")
+_MATH = ("fabs", "sqrt", "floor")
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 

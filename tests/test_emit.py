@@ -187,6 +187,9 @@ def fp_ops(body: str, casadi: bool) -> Counter[str]:
             c["test"] += len(re.findall(r"\(!a\d+\)", rhs)) + len(re.findall(r"\(a\d+\?", rhs))
             c["test"] += 2 * len(re.findall(r"&&|\|\|", rhs))
         else:
+            # the inline fmin/fmax of codegen.emit (a NaN test and one comparison) counts as the call it replaces
+            rhs = re.sub(r"\(isnan\((a\d+)\) != 0\) \? (a\d+) : \(\(\2 ([<>]) \1\) \? \2 : \1\)",
+                         lambda m: f"{'fmin' if m.group(3) == '<' else 'fmax'}({m.group(2)}, {m.group(1)})", rhs)
             c["conv"] += bool(re.match(r" b\d+ \? 1\.0f? : 0\.0f?;", rhs))
             c["test"] += len(re.findall(r"!= 0\.0f?", rhs))
             rhs = rhs.replace("!=", "")
