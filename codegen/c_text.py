@@ -58,24 +58,6 @@ def banner(comment_open: str, comment_line: str, comment_close: str, lines: list
     return "\n".join(body) + "\n"
 
 
-def c_ptr(expr: str, fl: Field) -> str:
-    """A C pointer to the struct field ``expr``: the array itself, or the address of a scalar.
-
-    Parameters
-    ----------
-    expr : str
-        C expression of the field, e.g. "state->x.delta".
-    fl : Field
-        The field's layout entry (its ``size`` decides).
-
-    Returns
-    -------
-    str
-        ``expr`` if the field is an array (size > 1), else ``&expr``.
-    """
-    return expr if fl.size > 1 else f"&{expr}"
-
-
 def c_field(fl: Field, real: str, width: int = 26) -> str:
     """One struct member declaration with its unit and meaning as a comment.
 

@@ -62,8 +62,8 @@ WRAPPER_BITS = (
     ("NOT_READY", "the state was not initialised by a successful init: 0 V"),
     ("NONFINITE", "the new state or an output would be NaN or Inf: state kept, 0 V"),
 )
-# The library's exported names per prefix P: P_<name> (double) or P_f32_<name> (float).
 ID_LEN = 24  # chars of each identity string, NUL included
+# The library's exported names per prefix P: P_<name> (double) or P_f32_<name> (float).
 API_NAMES = ("params_default", "params_check", "init", "set_params", "step", "x_reals", "identify")
 READY_WORD = 0x50543353  # P_state.ready after init ("PT3S"): a zeroed or stray state is not ready
 
@@ -83,7 +83,6 @@ TARGETS: tuple[Target, ...] = (
 )
 
 
-
 def _char_list(text: str) -> str:
     """``text`` as a braced list of ID_LEN char constants, NUL-padded: every element initialised (MISRA 9.2, 9.3)."""
     return "{" + ", ".join([f"'{c}'" for c in text] + ["'\\0'"] * (ID_LEN - len(text))) + "}"
@@ -94,6 +93,7 @@ def _x_bytes(fields_: tuple[Field, ...], real_bytes: int) -> int:
     n = sum(fl.size * (4 if fl.integer else real_bytes) for fl in fields_)
     align = max(real_bytes, 4)
     return -(-n // align) * align
+
 
 @dataclass(frozen=True)
 class ControllerCode:

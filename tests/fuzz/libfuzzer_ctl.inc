@@ -198,7 +198,10 @@ static void C(do_step)(C(prog) *g, const double mv[5], const double rv[4], unsig
     if ((g->st.par != before.par) || (g->st.ready != before.ready)) {
         violation(CTL, "step-only-x", "step changed the parameter pointer or the ready word");
     }
-    if (((nulls & 3u) != 0u) && (((st & K(STATUS_NULL_ARG)) == 0u) || ((st & K(STATUS_FALLBACK)) == 0u))) {
+    /* A missing sample is served by the fallback; or, when the fallback's own update overflows (a state that was
+     * already diverging: ism3 advances delta in the fallback), by the finite-state guard: 0 V, state kept. */
+    if (((nulls & 3u) != 0u) && (((st & K(STATUS_NULL_ARG)) == 0u)
+                                 || ((st & (K(STATUS_FALLBACK) | K(STATUS_NONFINITE))) == 0u))) {
         violation(CTL, "null-arg", "step with a NULL meas/ref returned 0x%05lx: not a missing sample",
                   (unsigned long)st);
     }
