@@ -105,13 +105,13 @@ def report(results: list[Result], accuracy: object | None = None) -> str:
              f"generated/ sources digest (sha256 of the .c, .h, _kernel.inc): `{_sources_digest()}`.", "",
              f"Toolchain: `{toolchain_version()}`.", "",
              f"Flags: `{' '.join(ARM_FLAGS)}`; the float build adds `{' '.join(FLOAT_EXTRA)}`.", "",
-             "Sources: double = `generated/<prefix>.c` (wrapper + its static CasADi kernels `<prefix>_cs_init`, "
+             "Sources: double = `generated/<prefix>.c` (wrapper + its static kernels `<prefix>_cs_init`, "
              "`_cs_verdict`, `_cs_plan`, `_cs_full` from `<prefix>_kernel.inc`, one translation unit); "
              "float = `build/float/<prefix>.c` from `python -m codegen.single` (entry points `<prefix>_f32_*`).", "",
              "## Figures", "", *table(results), "",
              "text/data/bss: `arm-none-eabi-size` of the object (every entry point; `P_params_default` is const, "
              "in text). state: `sizeof(<prefix>_state)` on the target (the controller state `<prefix>_x`, the "
-             "parameter pointer and the ready word; no CasADi work area: the kernels use stack locals), "
+             "parameter pointer and the ready word; no work area: the kernels use stack locals), "
              "caller-owned RAM, so not in bss. Code of an entry point: the object's functions reachable from it "
              "(`arm-none-eabi-nm -S`; the step's verdict, plan and full kernels are inlined into it by GCC, "
              "the init kernel is not), and the library code it reaches (libgcc, newlib).", "",

@@ -201,7 +201,7 @@ def report(res: Results) -> str:
               "law or contact handling) or, when the guard or the mode asks for it, the full kernel `pt3sm_cs_full`: "
               "the fallback and recovery samples take the full one, hence their larger counts (in double the "
               "fallback samples are cheaper nonetheless: their NaN pressure takes libgcc's short cuts). Within "
-              "a kernel CasADi's code is straight-line with selects (c ? a : b): where GCC turns a select into "
+              "a kernel the emitted code is straight-line with selects (c ? a : b): where GCC turns a select into "
               "a branch it can skip the unused operand's arithmetic, and libgcc's soft-float routines take "
               "data-dependent short cuts (zeros, NaN). The worst case is therefore "
               "measured, per sample: it is the worst **observed** over "
