@@ -218,9 +218,10 @@ def _c_helper(src: str, name: str) -> str:
 
 
 def test_simulator_compiles_casadis_own_fmax_fmin(params, tmp_path) -> None:
-    """The compiled source's fmax/fmin helpers are byte-for-byte what CasADi emits for the controller,
-    as in generated/; no flag that changes floating-point semantics. The default build binds the libm
-    names to INLINE_MINMAX (tested below against libm), the other build calls libm."""
+    """The compiled source's fmax/fmin helpers are byte-for-byte what CasADi emits for the controller; no
+    flag that changes floating-point semantics. The default build binds the libm names to INLINE_MINMAX
+    (tested below against libm), the other build calls libm. The shipped kernels (codegen.emit) write the
+    same result inline: tests/test_emit.py holds them bit for bit against CasADi's C with libm."""
     cfg = fs.Config(n_samples=2000, decimation=10)
     lib = fs.compile_library(params, cfg)
     src = (lib.parent / "fastsim_run.c").read_text()
@@ -228,13 +229,10 @@ def test_simulator_compiles_casadis_own_fmax_fmin(params, tmp_path) -> None:
     cg.add(control_law.build(params, "proposed").step)
     cg.generate(str(tmp_path) + "/")
     emitted = (tmp_path / "ctrl.c").read_text()
-    shipped = [p.read_text() for p in sorted((ROOT / "generated").glob("*_kernel.inc"))]
     for name, libm in (("fmax", "return fmax(x, y);"), ("fmin", "return fmin(x, y);")):
         body = _c_helper(src, name)
         assert libm in body
         assert body == _c_helper(emitted, name)
-        for text in shipped:
-            assert body == _c_helper(text, name)
     assert src.count("x != x") == 0  # the old NaN-propagating patch
     assert src.startswith("/* harness.fastsim") and fs.cache.INLINE_MINMAX in src
     flags = " ".join(fs.DEFAULT_FLAGS)
