@@ -5,8 +5,7 @@
   a closed-loop replay) and compares every output byte for byte, the sign of zero included; two NaNs
   count as equal whatever their payload (the compiler's choice, for CasADi's own C too);
 - strict warnings: the emitted kernels with gcc and clang and ``-Wconversion -Wdouble-promotion
-  -Wshadow``; the wrapper with the emitted kernel (its own interface, codegen.kernels.bindings), with
-  the library's flags;
+  -Wshadow`` (the wrapper with them is generated/, built by tests/test_codegen.py and test_single.py);
 - MISRA: cppcheck's addon on the wrapper's translation unit with a small kernel set that uses every op
   the emitter writes (seconds; the full kernels: ``make misra``), and with CasADi's C of the same;
 - ops: one statement per instruction, the same floating-point operations as CasADi's text.
@@ -454,6 +453,7 @@ def closed_loop_replay(kind: str) -> np.ndarray:
     return np.concatenate([run.meas, run.ref], axis=1)
 
 
+@functools.cache
 def lockstep_inputs(prefix: str, n_init: int, n_step: int, n_traj: int, n_samples: int, seed: int = 0,
                     replay: bool = True) -> bytes:
     """The driver's input file: init cases, step cases, trajectories (see DRIVER)."""
@@ -593,22 +593,6 @@ def test_emitted_source_compiles_with_strict_warnings(cc: str, real: str, tmp_pa
             # why -fsyntax-only: these are front-end warnings; the -O2 build is the wrapper's test below
             build.run([cc, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", *EXTRA_WARNINGS,
                        "-Wfloat-conversion", f"-I{tmp_path}", "-fsyntax-only", unit])
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("real", REALS)
-@pytest.mark.parametrize("prefix", PREFIXES)
-def test_wrapper_compiles_with_the_emitted_kernel(prefix: str, real: str, tmp_path: Path) -> None:
-    from codegen import single
-
-    files = with_emitted_kernel(wrapper_sources(prefix, real), prefix, real)
-    for name, text in files.items():
-        (tmp_path / name).write_text(text)
-    flags = build.STRICT_FLAGS if real == "double" else single.FLOAT_FLAGS
-    for cc in build.available_compilers():
-        build.run([cc, *flags, f"-I{tmp_path}", "-c", tmp_path / f"{prefix}.c", "-o", tmp_path / f"{prefix}.o"])
-        syms = build.run(["nm", "-g", "--defined-only", tmp_path / f"{prefix}.o"])
-        assert f"{prefix}_cs_" not in syms  # the kernels stay private to the wrapper
 
 
 @pytest.mark.slow
