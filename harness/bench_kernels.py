@@ -11,7 +11,7 @@ The direct calls compare the C of the kernel bodies alone: both kernels with Cas
 signature (``arg``/``res`` arrays, :func:`emitted`). In ``P_step`` each kernel has the interface the
 wrapper calls (codegen.kernels.bindings: struct fields read and written directly): the emitted one
 as generated/ ships it, CasADi's behind an adapter (:func:`adapter_source`) that fills the
-``arg``/``res`` arrays from the same fields, as the wrapper did before the emitter.
+``arg``/``res`` arrays from the same fields: a pointer per field, CasADi's calling convention.
 
 How: one C program (:data:`BENCH`) holds both kernels, CasADi's CodeGenerator output with
 codegen.kernels.CASADI_OPTIONS as ``P_cs_*`` and codegen.emit's text as ``P_em_*``, and two
@@ -92,7 +92,7 @@ def functions(prefix: str) -> dict[str, ca.Function]:
 def casadi_kernel(prefix: str, real: str) -> str:
     """CasADi's own C of the same Functions: the cross-check build (float: rewritten as codegen.single does).
 
-    CasADi's CodeGenerator with codegen.kernels' options, as the generator used it before its own emitter;
+    CasADi's CodeGenerator with codegen.kernels' options (CASADI_OPTIONS);
     called here directly, so the comparison does not depend on what codegen.kernels.generate emits.
 
     Parameters
@@ -419,7 +419,7 @@ def adapter_source(prefix: str, binds: Mapping[str, emit.Binding]) -> str:
         C text defining ``CASADI_SYMBOL_EXPORT void <prefix>_cs_<name>(<binding.params>)`` for each
         kernel, which points ``arg[i]`` and ``res[i]`` at the fields of input and output ``i`` (each a run
         of consecutive reals) and calls ``<prefix>_casadi_<name>(arg, res, NULL, NULL, 0)``
-        (:func:`casadi_renamed`): what the wrapper did itself before the emitter.
+        (:func:`casadi_renamed`): CasADi's calling convention behind the emitted kernels' interface.
     """
     parts = [f"/* CasADi's kernels {prefix}_casadi_* behind the interface the wrapper calls "
              "(harness/bench_kernels.py). */"]
@@ -703,7 +703,7 @@ def section(t: dict[str, float], reps: int, n_samples: int, indent: str = "  ") 
     lines = ["kernels: emitted vs CasADi's C of the same Functions (same wrapper, same program, interleaved, medians)",
              f"  {reps} repetitions x {n_samples} samples of a synthetic trajectory (harness.bench_kernels); the",
              "  kernels called directly with arg/res arrays; P_step with each kernel in the wrapper's interface",
-             "  (CasADi's through an adapter filling arg/res from the fields, as the wrapper did before the emitter)",
+             "  (CasADi's through an adapter that points arg/res at the fields: a pointer per field)",
              f"  {'ns/sample':<34} {'emitted':>9} {'CasADi':>9} {'emitted/CasADi':>15}"]
     for label, key in rows:
         em, cs = t[f"emitted_{key}"], t[f"casadi_{key}"]
