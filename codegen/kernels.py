@@ -16,6 +16,7 @@ from typing import Any
 import casadi as ca
 
 from codegen import emit
+from codegen.c_text import x_offsets
 from codegen.layout import Field, Layout, per_field
 from design.control_law import Controller
 
@@ -105,10 +106,7 @@ def bindings(lay: Layout, P: str) -> dict[str, emit.Binding]:
     ints = [fl for fl in lay.x if fl.integer]
     x_in = [(f"xi[{ints.index(fl)}]",) if fl.integer else _reads("x", (fl,))[0] for fl in lay.x]
     common = [*x_in, *_reads("m", lay.meas), *_reads("r", lay.ref), *_reads("p", lay.par)]
-    xn, off = [], 0
-    for fl in lay.x:
-        xn.append(tuple(f"xn[{off + j}]" for j in range(fl.size)))
-        off += fl.size
+    xn = [tuple(f"xn[{off + j}]" for j in range(fl.size)) for fl, off in x_offsets(lay.x)]
     out = [("out->u",), *xn, *((f"out->{fl.name}",) for fl in lay.out[1:]), ("*status",)]
     state_in = (f"const {P}_x *x, const {R} *xi, const {P}_meas *m, const {P}_ref *r, const {P}_params *p",
                 ("x", "xi", "m", "r", "p"))
